@@ -1,0 +1,116 @@
+"""The ``fes-mujoco`` command: a thin face over functions a notebook could call.
+
+``fes-mujoco summary`` (the default) builds every plant for the subject and gait and steps each
+for one second under seeded pseudo-random stimulation; ``fes-mujoco fit-template`` fits the
+periodic gait template from a recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .gait import gait_from_files, load_template, save_template
+from .plants import PLANTS, PlantConfig, make_plant
+from .subject import default_subject, load_subject
+
+SUMMARY_SECONDS = 1.0  # s of simulation per plant in the summary
+
+
+def _subject(args):
+    return load_subject(args.subject) if args.subject else default_subject()
+
+
+def _template(args, subject):
+    if not args.gait:
+        return load_template()
+    return gait_from_files(*args.gait, body_mass_kg=subject.mass_kg)
+
+
+def pseudo_random_stimulation(seed: int, n: int, hold: int = 20) -> np.ndarray:
+    """(n, 2) stimulation in [-1, 1], each value held for ``hold`` control steps."""
+    rng = np.random.default_rng(seed)
+    levels = rng.uniform(-1.0, 1.0, size=(n // hold + 1, 2))
+    return np.repeat(levels, hold, axis=0)[:n]
+
+
+def summary(args) -> int:
+    subject = _subject(args)
+    template = _template(args, subject)
+    config = PlantConfig(physics_dt=args.physics_dt, control_dt=args.control_dt)
+    print(f"subject {subject.name}: {subject.mass_kg:g} kg, {subject.height_m:g} m, "
+          f"thigh {subject.thigh_length:.3f} m, shank {subject.shank_length:.3f} m")
+    print(f"gait: stride {template.stride_time:.3f} s, toe off {100 * template.toe_off_phase:.1f} %"
+          f", {template.provenance.get('source', '?')}")
+    n = int(round(SUMMARY_SECONDS / config.control_dt))
+    u = pseudo_random_stimulation(args.seed, n)
+    print(f"{'plant':<16}{'steps/s':>10}{'x real time':>13}{'peak GRF z (BW)':>17}"
+          f"{'knee range (deg)':>18}  warnings")
+    for name in PLANTS:
+        plant = make_plant(name, subject, template, config)
+        peak, knee = 0.0, []
+        start = time.perf_counter()
+        for i in range(n):
+            plant.step(u[i, 0], u[i, 1])
+            peak = max(peak, plant.foot_grf()[1])
+            knee.append(plant.knee_angle())
+        wall = time.perf_counter() - start
+        steps = n * plant.n_substeps / wall
+        bw = subject.mass_kg * 9.81
+        print(f"{name:<16}{steps:>10.0f}{SUMMARY_SECONDS / wall:>13.1f}{peak / bw:>17.2f}"
+              f"{math.degrees(min(knee)):>8.1f} .. {math.degrees(max(knee)):<6.1f}  "
+              f"{plant.warnings() or 'none'}")
+    return 0
+
+
+def fit_template_cmd(args) -> int:
+    subject = _subject(args)
+    template = gait_from_files(*args.gait, body_mass_kg=subject.mass_kg)
+    template.provenance["leg_length_m"] = subject.leg_length
+    template.provenance["subject"] = subject.name
+    save_template(template, args.out)
+    print(f"wrote {args.out}: stride {template.stride_time:.4f} s, "
+          f"{template.provenance['strides_averaged']} strides, harmonics {template.harmonics}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fes-mujoco", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--subject", help="subject .toml or segments .csv (default: shipped)")
+    common.add_argument("--gait", nargs="+", metavar="FILE",
+                        help="our gait .csv, OpenSim IK + GRF .mot/.sto, or a template .json")
+    s = sub.add_parser("summary", parents=[common], help="build each plant and step it 1 s")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--physics-dt", type=float, default=0.0005)
+    s.add_argument("--control-dt", type=float, default=0.001)
+    s.set_defaults(func=summary)
+    f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
+    f.add_argument("--out", type=Path, required=True)
+    f.set_defaults(func=fit_template_cmd)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["summary", *(argv or [])])
+    if args.command == "fit-template" and not args.gait:
+        parser.error("fit-template needs --gait")
+    try:
+        return args.func(args)
+    except (InputError, ValueError, FileNotFoundError) as exc:
+        print(f"fes-mujoco: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,243 @@
+"""The paper's muscle and passive-tissue model (SPEC 3), reference form and fast bank.
+
+Order everywhere: joints ``(knee, hip)``; muscles ``(knee_flexor, knee_extensor, hip_flexor,
+hip_extensor)``. Angles in rad, velocities in rad/s, torques in N·m, flexion positive.
+
+The functions below are the reference implementation, one per equation, in plain Python.
+``MuscleBank`` is the fused per-physics-step kernel the plants use; tests hold it equal to the
+reference functions to 1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+MUSCLES = ("knee_flexor", "knee_extensor", "hip_flexor", "hip_extensor")
+JOINTS = ("knee", "hip")
+TAU_ACT = 0.020  # s, activation time constant (SPEC 3)
+TAU_DEACT = 0.060  # s, deactivation time constant (SPEC 3)
+PAPER_SUBJECT_MASS = 58.0  # kg, the paper's subject, whose strength the c values describe
+PAPER_SUBJECT_HEIGHT = 1.76  # m
+TABLE_FES_STRENGTH = 0.7  # FES strength factor already inside the SPEC 3.1 c values
+
+
+@dataclass(frozen=True)
+class JointMuscles:
+    """The two muscles and passive tissue of one joint (eqs 27, 28, 30)."""
+
+    flexor_c: tuple[float, float, float]
+    """Torque-angle polynomial (c2, c1, c0) of the flexor: N·m/rad², N·m/rad, N·m."""
+    extensor_c: tuple[float, float, float]
+    """Torque-angle polynomial (c2, c1, c0) of the extensor."""
+    b: tuple[float, float, float, float]
+    """Torque-velocity (b1, b2, b3, b4): plateaus dimensionless, slopes s/rad."""
+    x0: float
+    """Passive neutral angle, rad."""
+    d: tuple[float, float, float, float, float, float]
+    """Passive (d1..d6): N·m/rad, N·m·s/rad, N·m, 1/rad, N·m, 1/rad."""
+
+
+@dataclass(frozen=True)
+class MuscleParameters:
+    """Both joints' muscles, activation time constants and per-muscle fatigue gains."""
+
+    knee: JointMuscles
+    hip: JointMuscles
+    tau_act: float = TAU_ACT
+    """s."""
+    tau_deact: float = TAU_DEACT
+    """s."""
+    fatigue: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    """Gain per muscle in MUSCLES order, 1 = fresh."""
+
+    def joint(self, name: str) -> JointMuscles:
+        return self.knee if name == "knee" else self.hip
+
+
+# SPEC 3.1: fitted to Anderson et al. 2007 (x 0.7 FES factor, paper's 58 kg / 1.76 m subject)
+# and Riener & Edrich 1999 (passive); damping d2 from PredSim (assumed).
+NOMINAL_KNEE = JointMuscles(
+    flexor_c=(-21.895, 22.850, 54.932),
+    extensor_c=(-75.117, 173.502, 13.099),
+    b=(1.4, 0.1062, 0.1406, 1.4),
+    x0=0.2424,
+    d=(0.8671, 0.1, 1.99315, 0.5976, 12.359, -7.1796),
+)
+NOMINAL_HIP = JointMuscles(
+    flexor_c=(-19.875, -9.093, 78.103),
+    extensor_c=(-39.618, 82.177, 71.462),
+    b=(1.4, 0.1182, 0.1576, 1.4),
+    x0=0.4678,
+    d=(16.444, 0.1, 0.190886, 3.3212, 1.4025, -6.1049),
+)
+
+
+def strength_scale(mass_kg: float, height_m: float, fes_strength: float) -> float:
+    """Factor on every c: body weight x height relative to the paper's subject, and FES strength."""
+    size = (mass_kg * height_m) / (PAPER_SUBJECT_MASS * PAPER_SUBJECT_HEIGHT)
+    return size * fes_strength / TABLE_FES_STRENGTH
+
+
+def muscle_parameters(mass_kg: float, height_m: float, fes_strength: float) -> MuscleParameters:
+    """SPEC 3.1 parameters with the torque-angle polynomials scaled to a body."""
+    k = strength_scale(mass_kg, height_m, fes_strength)
+
+    def scaled(j: JointMuscles) -> JointMuscles:
+        return replace(j, flexor_c=tuple(k * c for c in j.flexor_c),
+                       extensor_c=tuple(k * c for c in j.extensor_c))
+
+    return MuscleParameters(knee=scaled(NOMINAL_KNEE), hip=scaled(NOMINAL_HIP))
+
+
+# ---------------------------------------------------------------- reference implementation
+
+
+def split_stimulation(u: float) -> tuple[float, float]:
+    """Section 5: (flexor, extensor) stimulation from a joint command u; each in [0, 1]."""
+    return min(max(u, 0.0), 1.0), min(max(-u, 0.0), 1.0)
+
+
+def activation_rate(u: float, a: float, tau_act: float = TAU_ACT,
+                    tau_deact: float = TAU_DEACT) -> float:
+    """da/dt, 1/s (SPEC 3, the McLean/Thelen form of eq 29)."""
+    if u >= a:
+        return (u - a) * (u / tau_act + (1.0 - u) / tau_deact)
+    return (u - a) / tau_deact
+
+
+def activation_step(u: float, a: float, h: float, tau_act: float = TAU_ACT,
+                    tau_deact: float = TAU_DEACT) -> float:
+    """Activation after h seconds of constant stimulation u: the exact solution of the rate law.
+
+    For constant u the rate is linear in a with a constant rate, and a relaxes toward u without
+    crossing it, so the branch taken at the start holds for the whole step.
+    """
+    rate = u / tau_act + (1.0 - u) / tau_deact if u >= a else 1.0 / tau_deact
+    return u + (a - u) * math.exp(-rate * h)
+
+
+def torque_angle(c: tuple[float, float, float], x: float) -> float:
+    """Eq 27's polynomial clamped at zero, N·m at full activation."""
+    return max(0.0, c[0] * x * x + c[1] * x + c[2])
+
+
+def torque_velocity_flexor(b: tuple[float, float, float, float], xd: float) -> float:
+    """Eq 28, flexor (concentric for xd > 0)."""
+    b1, b2 = b[0], b[1]
+    if xd < (1.0 - b1) / b2:
+        return b1
+    if xd < 1.0 / b2:
+        return 1.0 - b2 * xd
+    return 0.0
+
+
+def torque_velocity_extensor(b: tuple[float, float, float, float], xd: float) -> float:
+    """Eq 28, extensor (concentric for xd < 0)."""
+    b3, b4 = b[2], b[3]
+    if xd < -1.0 / b3:
+        return 0.0
+    if xd < (b4 - 1.0) / b3:
+        return 1.0 + b3 * xd
+    return b4
+
+
+def passive_resistance(j: JointMuscles, x: float, xd: float) -> float:
+    """Eq 30's tau_r (N·m); it enters the joint as -tau_r."""
+    d1, d2, d3, d4, d5, d6 = j.d
+    return d1 * (x - j.x0) + d2 * xd + d3 * math.exp(d4 * x) - d5 * math.exp(d6 * x)
+
+
+def muscle_torques(p: MuscleParameters, act: tuple[float, float, float, float],
+                   x: tuple[float, float], xd: tuple[float, float]) -> tuple[float, ...]:
+    """Active torque of each muscle (eq 27, >= 0, MUSCLES order) for activations ``act``."""
+    out = []
+    for i, name in enumerate(JOINTS):
+        j = p.joint(name)
+        fl = torque_angle(j.flexor_c, x[i]) * torque_velocity_flexor(j.b, xd[i])
+        ex = torque_angle(j.extensor_c, x[i]) * torque_velocity_extensor(j.b, xd[i])
+        out += [fl * act[2 * i] * p.fatigue[2 * i], ex * act[2 * i + 1] * p.fatigue[2 * i + 1]]
+    return tuple(out)
+
+
+def joint_torques(p: MuscleParameters, act, x, xd) -> tuple[float, float]:
+    """Eq 26: net joint torque (knee, hip) = flexor - extensor - passive, N·m."""
+    m = muscle_torques(p, act, x, xd)
+    return tuple(m[2 * i] - m[2 * i + 1] - passive_resistance(p.joint(n), x[i], xd[i])
+                 for i, n in enumerate(JOINTS))
+
+
+# ---------------------------------------------------------------- fast bank
+
+
+@dataclass
+class MuscleBank:
+    """Activation state and the fused per-physics-step torque kernel (plain floats).
+
+    ``step`` returns the six actuator torques (four muscles, then knee and hip passive torque
+    -tau_r) from the activation at the start of the step, then advances the activations over h
+    with the stimulation held (exact zero-order-hold solution).
+    """
+
+    params: MuscleParameters
+    h: float
+    """Physics step, s."""
+    act: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    _decay: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.set_parameters(self.params)
+
+    def set_parameters(self, p: MuscleParameters) -> None:
+        """Swap parameters (time-varying scenarios, fatigue) without touching activation."""
+        self.params = p
+        k, hp = p.knee, p.hip
+        self._k = (*k.flexor_c, *k.extensor_c, *k.b, k.x0, *k.d)
+        self._h = (*hp.flexor_c, *hp.extensor_c, *hp.b, hp.x0, *hp.d)
+        self._fat = p.fatigue
+        self._decay = math.exp(-self.h / p.tau_deact)
+        self._ia = 1.0 / p.tau_act
+        self._id = 1.0 / p.tau_deact
+
+    def reset(self, act=(0.0, 0.0, 0.0, 0.0)) -> None:
+        self.act = [float(a) for a in act]
+
+    def step(self, u_knee: float, u_hip: float, xk: float, xdk: float, xh: float,
+             xdh: float) -> tuple[float, float, float, float, float, float]:
+        act = self.act
+        fat = self._fat
+        out = []
+        for (xx, xd, c, i) in ((xk, xdk, self._k, 0), (xh, xdh, self._h, 2)):
+            b1, b2, b3, b4 = c[6], c[7], c[8], c[9]
+            fl = c[0] * xx * xx + c[1] * xx + c[2]
+            ex = c[3] * xx * xx + c[4] * xx + c[5]
+            if fl < 0.0:
+                fl = 0.0
+            if ex < 0.0:
+                ex = 0.0
+            if xd < (1.0 - b1) / b2:
+                gf = b1
+            elif xd < 1.0 / b2:
+                gf = 1.0 - b2 * xd
+            else:
+                gf = 0.0
+            if xd < -1.0 / b3:
+                ge = 0.0
+            elif xd < (b4 - 1.0) / b3:
+                ge = 1.0 + b3 * xd
+            else:
+                ge = b4
+            out.append(fl * gf * act[i] * fat[i])
+            out.append(ex * ge * act[i + 1] * fat[i + 1])
+        for xx, xd, c in ((xk, xdk, self._k), (xh, xdh, self._h)):
+            out.append(-(c[11] * (xx - c[10]) + c[12] * xd + c[13] * math.exp(c[14] * xx)
+                         - c[15] * math.exp(c[16] * xx)))
+        # advance activations (exact for stimulation held over the step)
+        for i, u in enumerate((u_knee, -u_knee, u_hip, -u_hip)):
+            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+            a = act[i]
+            if u >= a:
+                act[i] = u + (a - u) * math.exp(-self.h * (u * self._ia + (1.0 - u) * self._id))
+            else:
+                act[i] = u + (a - u) * self._decay
+        return tuple(out)

@@ -1,0 +1,430 @@
+"""The three plants of SPEC 1 behind one interface: ``replayed_grf``, ``contact`` (with the
+``contact_imposed`` vertical mode) and the ``analytic`` oracle.
+
+A plant holds the leg, its muscles and the run's reference table. ``step(u_knee, u_hip)`` holds
+the stimulation for one control period and runs its physics substeps; each substep computes
+the muscle and passive torques from the state at its start (``MuscleBank``), applies the
+plant's hip drive and forces, and integrates. Read the state through the named accessors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from . import analytic
+from .gait import GaitTemplate, load_template
+from .model import ROOT_FIXED, ROOT_SLIDING, ContactConfig, build_model, leg_geometry
+from .muscles import MUSCLES, MuscleBank, MuscleParameters, muscle_parameters
+from .reference import ReferenceTable
+from .subject import Subject, default_subject
+
+PLANTS = ("replayed_grf", "contact", "contact_imposed", "analytic")
+MUJOCO_PLANTS = ("replayed_grf", "contact", "contact_imposed")
+GRAVITY = 9.81  # m/s²
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Rates and plant options (SI)."""
+
+    physics_dt: float = 0.0005
+    """Physics step, s."""
+    control_dt: float = 0.001
+    """Control period, s; an integer multiple of physics_dt."""
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    support_frequency_hz: float = 2.0
+    """Natural frequency of the compliant vertical support's spring-damper, Hz."""
+    support_damping_ratio: float = 1.0
+    drive_frequency_hz: float = 20.0
+    """Bandwidth of the feedback that holds an imposed pelvis slide on path, Hz."""
+    hip_reference: str = "thigh"
+    """Template channel tracked as the hip angle ('thigh': absolute thigh angle)."""
+
+    def __post_init__(self) -> None:
+        substeps(self.control_dt, self.physics_dt)
+        if self.support_frequency_hz < 0 or self.drive_frequency_hz <= 0:
+            raise ValueError("support frequency must be >= 0 Hz and drive frequency > 0 Hz")
+
+    @property
+    def n_substeps(self) -> int:
+        return substeps(self.control_dt, self.physics_dt)
+
+
+def substeps(control_dt: float, physics_dt: float) -> int:
+    """Physics steps per control period; ValueError unless an integer multiple."""
+    if not (physics_dt > 0 and math.isfinite(physics_dt)):
+        raise ValueError(f"physics timestep must be positive, got {physics_dt}")
+    if not (control_dt > 0 and math.isfinite(control_dt)):
+        raise ValueError(f"control period must be positive, got {control_dt}")
+    ratio = control_dt / physics_dt
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * max(ratio, 1.0):
+        raise ValueError(f"control period {control_dt} s is not an integer multiple of the "
+                         f"physics timestep {physics_dt} s")
+    return n
+
+
+class Plant:
+    """What every plant shares: muscles, reference, stimulation, external torque, accessors."""
+
+    name = "plant"
+
+    def __init__(self, subject: Subject | None = None, template: GaitTemplate | None = None,
+                 config: PlantConfig | None = None,
+                 muscles: MuscleParameters | None = None) -> None:
+        self.subject = subject or default_subject()
+        self.template = template or load_template()
+        self.config = config or PlantConfig()
+        self.n_substeps = self.config.n_substeps
+        self.dt = self.config.physics_dt
+        self.geometry = leg_geometry(self.subject)
+        params = muscles or muscle_parameters(self.subject.mass_kg, self.subject.height_m,
+                                              self.subject.fes_strength)
+        self.muscles = MuscleBank(params, self.dt)
+        self.ref = ReferenceTable(self.template, self.subject, self.dt,
+                                  self.config.hip_reference)
+        self.u = (0.0, 0.0)
+        self.external_torque = [0.0, 0.0]
+        """Extra joint torque (knee, hip), N·m: disturbances and process noise."""
+        self.k = 0
+        self.torques = (0.0,) * 6
+        """Last substep's actuator torques: four muscles, knee and hip passive, N·m."""
+        self.grf_applied = (0.0, 0.0)
+
+    # ---- stepping
+    def step(self, u_knee: float, u_hip: float) -> None:
+        """Hold the stimulation (u in [-1, 1] per joint) for one control period."""
+        self.u = (float(u_knee), float(u_hip))
+        self.advance(self.n_substeps)
+
+    def advance(self, n: int) -> None:
+        self.ref.ensure(self.k + n)
+        for _ in range(n):
+            self._substep()
+            self.k += 1
+
+    def reset(self, q=None, qd=None, activation=(0.0, 0.0, 0.0, 0.0)) -> None:
+        """Back to t = 0 on the reference (or the joint state q, qd given as (knee, hip))."""
+        self.k = 0
+        self.ref.ensure(0)
+        r = self.ref
+        q = (r.knee[0], r.hip[0]) if q is None else q
+        qd = (r.knee_d[0], r.hip_d[0]) if qd is None else qd
+        self.muscles.reset(activation)
+        self.u = (0.0, 0.0)
+        self.external_torque = [0.0, 0.0]
+        self._set_state(q, qd)
+
+    @property
+    def time(self) -> float:
+        """Simulation time, s."""
+        return self.k * self.dt
+
+    # ---- named accessors
+    def activation(self, muscle: str) -> float:
+        return self.muscles.act[MUSCLES.index(muscle)]
+
+    def muscle_torque(self, muscle: str) -> float:
+        """Active torque of a muscle at the last substep (>= 0), N·m."""
+        return self.torques[MUSCLES.index(muscle)]
+
+    def passive_torque(self, joint: str) -> float:
+        """-tau_r of eq 30 at the last substep, N·m."""
+        return self.torques[4 if joint == "knee" else 5]
+
+    def net_torque(self, joint: str) -> float:
+        """Eq 26 at the last substep, N·m."""
+        i = 0 if joint == "knee" else 2
+        return self.torques[i] - self.torques[i + 1] + self.passive_torque(joint)
+
+    def joint_state(self) -> tuple[float, float, float, float]:
+        """(x_K, x_K', x_H, x_H'), rad and rad/s: the paper's state order."""
+        return (self.knee_angle(), self.knee_velocity(), self.hip_angle(), self.hip_velocity())
+
+    def reference_state(self):
+        """(q_d, q_d', q_d'') of (knee, hip) at the current time."""
+        r, k = self.ref, self.k
+        self.ref.ensure(k)
+        return ((r.knee[k], r.hip[k]), (r.knee_d[k], r.hip_d[k]), (r.knee_dd[k], r.hip_dd[k]))
+
+    def _muscle_torques(self) -> tuple:
+        xk, xdk, xh, xdh = self.joint_state()
+        self.torques = self.muscles.step(self.u[0], self.u[1], xk, xdk, xh, xdh)
+        return self.torques
+
+
+class MujocoPlant(Plant):
+    """The MJCF leg; subclasses choose the root layout and the per-substep drive."""
+
+    root = ROOT_SLIDING
+    imposed_z = False
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.model = build_model(self.subject, root=self.root, timestep=self.dt,
+                                 contact=self.config.contact, imposed_z=self.imposed_z)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._qk = m.jnt_qposadr[m.joint("knee").id]
+        self._qh = m.jnt_qposadr[m.joint("hip").id]
+        self._vk = m.jnt_dofadr[m.joint("knee").id]
+        self._vh = m.jnt_dofadr[m.joint("hip").id]
+        self._foot = m.body("foot").id
+        self._muscle_ctrl = [m.actuator(n).id for n in (*MUSCLES, "knee_passive", "hip_passive")]
+        self._force = np.zeros(3)
+        self._torque = np.zeros(3)
+        self._point = np.zeros(3)
+
+    def knee_angle(self) -> float:
+        return float(self.data.qpos[self._qk])
+
+    def hip_angle(self) -> float:
+        return float(self.data.qpos[self._qh])
+
+    def knee_velocity(self) -> float:
+        return float(self.data.qvel[self._vk])
+
+    def hip_velocity(self) -> float:
+        return float(self.data.qvel[self._vh])
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised so far, by name (empty when none)."""
+        out = {}
+        for i, w in enumerate(self.data.warning):
+            if w.number:
+                out[mujoco.mjtWarning(i).name] = int(w.number)
+        return out
+
+    def _set_state(self, q, qd) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        d = self.data
+        d.qpos[self._qk], d.qpos[self._qh] = q
+        d.qvel[self._vk], d.qvel[self._vh] = qd
+        self._set_root()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _set_root(self) -> None:
+        pass
+
+    def _apply_muscles(self) -> None:
+        tq = self._muscle_torques()
+        ctrl = self.data.ctrl
+        for i, a in enumerate(self._muscle_ctrl):
+            ctrl[a] = tq[i]
+
+    def _apply_external(self) -> None:
+        qfrc = self.data.qfrc_applied
+        qfrc[:] = 0.0
+        qfrc[self._vk] = self.external_torque[0]
+        qfrc[self._vh] = self.external_torque[1]
+
+
+class ReplayedGrfPlant(MujocoPlant):
+    """SPEC 4.2: the hip follows the recording (as a uniform inertial force on a fixed pelvis),
+    no foot contact, the recorded GRF applied at the recorded COP."""
+
+    name = "replayed_grf"
+    root = ROOT_FIXED
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._hip0 = self.model.body("pelvis").pos.copy()  # world position of the fixed hip
+
+    def foot_grf(self) -> tuple[float, float]:
+        """Ground reaction force on the foot (x, z), N: here the recorded one, replayed."""
+        return self.grf_applied
+
+    def cop(self) -> float:
+        """Centre of pressure along x relative to the hip, m (nan in swing)."""
+        k = max(self.k - 1, 0)
+        return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
+
+    def _substep(self) -> None:
+        m, d, r, k = self.model, self.data, self.ref, self.k
+        gravity = m.opt.gravity
+        gravity[0] = -r.hip_ax[k]
+        gravity[2] = -GRAVITY - r.hip_az[k]
+        mujoco.mj_step1(m, d)
+        self._apply_muscles()
+        self._apply_external()
+        fx, fz = r.grf_x[k], r.grf_z[k]
+        self.grf_applied = (fx, fz)
+        if fz > 0.0 or fx != 0.0:
+            self._force[0], self._force[2] = fx, fz
+            self._point[0] = self._hip0[0] + r.cop_rel[k]
+            self._point[2] = self._hip0[2] - r.hip_z[k]
+            mujoco.mj_applyFT(m, d, self._force, self._torque, self._point, self._foot,
+                              d.qfrc_applied)
+        mujoco.mj_step2(m, d)
+
+
+class ContactPlant(MujocoPlant):
+    """SPEC 4.3: MuJoCo foot-floor contact; pelvis x imposed, z on the compliant support."""
+
+    name = "contact"
+    imposed_z = False
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        m = self.model
+        self._x = m.jnt_qposadr[m.joint("rootx").id]
+        self._z = m.jnt_qposadr[m.joint("rootz").id]
+        self._vx = m.jnt_dofadr[m.joint("rootx").id]
+        self._vz = m.jnt_dofadr[m.joint("rootz").id]
+        self._ax = m.actuator("pelvis_x_drive").id
+        self._az = m.actuator("pelvis_z_support").id
+        self._pelvis0 = m.body("pelvis").pos.copy()
+        self._foot_geoms = {m.geom("heel").id, m.geom("toe").id}
+        total = float(m.body_subtreemass[m.body("pelvis").id])
+        self._mass = total
+        self._inertia_x = total + float(m.dof_armature[self._vx])
+        self._inertia_z = total + float(m.dof_armature[self._vz])
+        w = 2 * math.pi * self.config.drive_frequency_hz
+        self._drive_kp, self._drive_kd = w * w, 2 * w
+        ws = 2 * math.pi * self.config.support_frequency_hz
+        self._support_k = total * ws * ws
+        self._support_c = 2 * self.config.support_damping_ratio * total * ws
+        self._cf = np.zeros(6)
+
+    def _set_root(self) -> None:
+        d, r = self.data, self.ref
+        d.qpos[self._x] = r.hip_x[0] - self._pelvis0[0]
+        d.qpos[self._z] = r.hip_z[0] - self._pelvis0[2]
+        d.qvel[self._vx] = r.hip_vx[0]
+        d.qvel[self._vz] = r.hip_vz[0]
+
+    def hip_position(self) -> tuple[float, float]:
+        """Hip (pelvis) position (x, z) in the world, m."""
+        d = self.data
+        return (float(d.qpos[self._x] + self._pelvis0[0]),
+                float(d.qpos[self._z] + self._pelvis0[2]))
+
+    def support_force(self) -> float:
+        """Vertical force of the pelvis support at the last substep, N."""
+        return float(self.data.ctrl[self._az])
+
+    def foot_contacts(self):
+        """(position (3,), force on the foot in the world (3,)) of each foot-floor contact."""
+        m, d = self.model, self.data
+        out = []
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 in self._foot_geoms or c.geom2 in self._foot_geoms:
+                mujoco.mj_contactForce(m, d, i, self._cf)
+                f = c.frame.reshape(3, 3).T @ self._cf[:3]
+                # mj_contactForce gives the force of geom1 on geom2 along a normal that points
+                # from geom1 to geom2: flip it when the foot is geom1.
+                if c.geom1 in self._foot_geoms:
+                    f = -f
+                out.append((c.pos.copy(), f))
+        return out
+
+    def foot_grf(self) -> tuple[float, float]:
+        """Emergent ground reaction force on the foot (x, z), N."""
+        fx = fz = 0.0
+        for _, f in self.foot_contacts():
+            fx += f[0]
+            fz += f[2]
+        return (fx, fz)
+
+    def cop(self) -> float:
+        """Centre of pressure along x relative to the hip, m (nan without contact)."""
+        contacts = self.foot_contacts()
+        total = sum(f[2] for _, f in contacts)
+        if total <= 0.0:
+            return math.nan
+        x = sum(p[0] * f[2] for p, f in contacts) / total
+        return x - self.hip_position()[0]
+
+    def _substep(self) -> None:
+        m, d, r, k = self.model, self.data, self.ref, self.k
+        mujoco.mj_step1(m, d)
+        self._apply_muscles()
+        self._apply_external()
+        x = d.qpos[self._x] + self._pelvis0[0]
+        z = d.qpos[self._z] + self._pelvis0[2]
+        vx, vz = d.qvel[self._vx], d.qvel[self._vz]
+        ctrl = d.ctrl
+        ctrl[self._ax] = self._inertia_x * (
+            r.hip_ax[k] + self._drive_kp * (r.hip_x[k] - x) + self._drive_kd * (r.hip_vx[k] - vx))
+        if self.imposed_z:
+            ctrl[self._az] = self._inertia_z * (
+                GRAVITY + r.hip_az[k] + self._drive_kp * (r.hip_z[k] - z)
+                + self._drive_kd * (r.hip_vz[k] - vz))
+        else:
+            ctrl[self._az] = (self._mass * (GRAVITY + r.hip_az[k]) - r.grf_z[k]
+                              + self._support_k * (r.hip_z[k] - z)
+                              + self._support_c * (r.hip_vz[k] - vz))
+        self.grf_applied = (0.0, 0.0)
+        mujoco.mj_step2(m, d)
+
+
+class ContactImposedPlant(ContactPlant):
+    """SPEC 4.3's imposed vertical mode: the hip height follows the recording kinematically."""
+
+    name = "contact_imposed"
+    imposed_z = True
+
+
+class AnalyticPlant(Plant):
+    """Eq 25 in numpy, integrated like MuJoCo's Euler (velocity first, then position)."""
+
+    name = "analytic"
+
+    def _set_state(self, q, qd) -> None:
+        self.q = np.array(q, dtype=float)
+        self.qd = np.array(qd, dtype=float)
+
+    def knee_angle(self) -> float:
+        return float(self.q[0])
+
+    def hip_angle(self) -> float:
+        return float(self.q[1])
+
+    def knee_velocity(self) -> float:
+        return float(self.qd[0])
+
+    def hip_velocity(self) -> float:
+        return float(self.qd[1])
+
+    def foot_grf(self) -> tuple[float, float]:
+        return self.grf_applied
+
+    def cop(self) -> float:
+        k = max(self.k - 1, 0)
+        return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
+
+    def warnings(self) -> dict[str, int]:
+        return {} if np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.qd)) else {
+            "NONFINITE_STATE": 1}
+
+    def _substep(self) -> None:
+        r, k = self.ref, self.k
+        tq = self._muscle_torques()
+        tau = (tq[0] - tq[1] + tq[4] + self.external_torque[0],
+               tq[2] - tq[3] + tq[5] + self.external_torque[1])
+        self.grf_applied = (r.grf_x[k], r.grf_z[k])
+        qdd = analytic.accelerations(self.geometry, self.q, self.qd, tau,
+                                     (r.hip_ax[k], r.hip_az[k]), self.grf_applied,
+                                     (r.cop_rel[k], -r.hip_z[k]))
+        self.qd = self.qd + self.dt * qdd
+        self.q = self.q + self.dt * self.qd
+
+
+_CLASSES = {c.name: c for c in (ReplayedGrfPlant, ContactPlant, ContactImposedPlant,
+                                AnalyticPlant)}
+
+
+def make_plant(name: str, subject: Subject | None = None, template: GaitTemplate | None = None,
+               config: PlantConfig | None = None, muscles: MuscleParameters | None = None,
+               ) -> Plant:
+    """A plant by name (one of PLANTS), reset to the start of the reference."""
+    if name not in _CLASSES:
+        raise ValueError(f"unknown plant {name!r}; expected one of {', '.join(PLANTS)}")
+    plant = _CLASSES[name](subject, template, config, muscles)
+    plant.reset()
+    return plant

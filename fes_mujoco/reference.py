@@ -1,0 +1,83 @@
+"""The run's reference signals sampled on the physics grid, scaled to the subject.
+
+Everything a plant or a controller reads per step (desired joint angles with analytic velocity
+and acceleration, the hip path, the recorded GRF and COP) is evaluated from the template in
+vectorised blocks and kept as Python lists, so a step reads floats, not numpy scalars.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .gait import GaitTemplate
+from .subject import Subject
+
+BLOCK_S = 2.0  # s of reference evaluated at a time
+HIP_REFERENCES = ("thigh", "hip_flexion")  # template channel tracked as the hip angle
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Template to subject: forces by body mass, positions by leg length."""
+
+    force: float
+    length: float
+
+    @staticmethod
+    def between(template: GaitTemplate, subject: Subject) -> Scaling:
+        leg = template.provenance.get("leg_length_m")
+        return Scaling(subject.mass_kg / template.body_mass_kg,
+                       subject.leg_length / leg if leg else 1.0)
+
+
+class ReferenceTable:
+    """Reference values at t = t0 + k dt for step index k (grown on demand)."""
+
+    FIELDS = ("knee", "knee_d", "knee_dd", "hip", "hip_d", "hip_dd", "hip_x", "hip_vx", "hip_ax",
+              "hip_z", "hip_vz", "hip_az", "grf_x", "grf_z", "cop_rel")
+
+    def __init__(self, template: GaitTemplate, subject: Subject, dt: float,
+                 hip_reference: str = "thigh", t0: float = 0.0) -> None:
+        if hip_reference not in HIP_REFERENCES:
+            raise ValueError(f"hip_reference must be one of {HIP_REFERENCES}, "
+                             f"not {hip_reference!r}")
+        if hip_reference not in template.channels:
+            raise ValueError(f"the gait template has no '{hip_reference}' channel")
+        self.template, self.dt, self.t0 = template, dt, t0
+        self.hip_reference = hip_reference
+        self.scaling = Scaling.between(template, subject)
+        self.n = 0
+        for name in self.FIELDS:
+            setattr(self, name, [])
+
+    def ensure(self, k: int) -> None:
+        """Make index k available."""
+        if k < self.n:
+            return
+        block = max(int(round(BLOCK_S / self.dt)), k + 1 - self.n)
+        t = self.t0 + self.dt * np.arange(self.n, self.n + block)
+        self.extend_with(self.sample(t))
+        self.n += block
+
+    def extend_with(self, values: dict) -> None:
+        for name in self.FIELDS:
+            getattr(self, name).extend(values[name].tolist())
+
+    def sample(self, t) -> dict:
+        """Every field at times t (s), as arrays."""
+        tp, s = self.template, self.scaling
+        out = {}
+        for name, channel in (("knee", "knee"), ("hip", self.hip_reference)):
+            out[name] = tp.value(channel, t)
+            out[name + "_d"] = tp.value(channel, t, 1)
+            out[name + "_dd"] = tp.value(channel, t, 2)
+        for axis in ("x", "z"):
+            out[f"hip_{axis}"] = s.length * tp.value(f"hip_{axis}", t)
+            out[f"hip_v{axis}"] = s.length * tp.value(f"hip_{axis}", t, 1)
+            out[f"hip_a{axis}"] = s.length * tp.value(f"hip_{axis}", t, 2)
+        out["grf_x"] = s.force * tp.value("grf_x", t)
+        out["grf_z"] = s.force * tp.value("grf_z", t)
+        out["cop_rel"] = s.length * tp.value("cop_rel", t)
+        return out

@@ -1,0 +1,290 @@
+"""The subject: body mass, height and the leg's segments, with Winter's fractions for gaps.
+
+A subject file is either TOML (our format, below) or the ``segments.csv`` layout of the shared
+recording (columns ``source,quantity,value,unit,method``). Every value is SI (kg, m, rad).
+
+TOML format (only ``mass_kg`` and ``height_m`` are required)::
+
+    [subject]
+    name = "opensim_subject01"
+    mass_kg = 72.6
+    height_m = 1.8034
+    thigh_length_m = 0.45413       # hip to knee joint centre
+    shank_length_m = 0.42507       # knee to ankle joint centre
+    thigh_mass_kg = 8.984
+    shank_foot_mass_kg = 5.0941    # shank plus foot (the foot is locked to the shank)
+    foot_length_m = 0.29153        # heel to toe
+    ankle_height_m = 0.10834       # ankle centre above the sole
+    fes_strength = 0.7             # stimulated / voluntary strength (SPEC 3.1)
+    orthosis_mass_kg = 0.5
+    orthosis_offset_m = 0.30       # below the knee
+    orthosis_angle_rad = 0.0       # foot angle at the locked ankle, + = dorsiflexion
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+from .errors import InputError
+
+DATA_DIR = Path(__file__).resolve().parent / "data"  # files shipped with the package
+
+# Winter (2009), Biomechanics and Motor Control of Human Movement, table 4.1 (fractions).
+WINTER_THIGH_MASS = 0.100  # of body mass
+WINTER_THIGH_LENGTH = 0.245  # of height
+WINTER_THIGH_COM = 0.433  # of thigh length, from the hip
+WINTER_THIGH_GYRATION = 0.323  # of thigh length, about the COM
+WINTER_SHANK_FOOT_MASS = 0.061  # of body mass
+WINTER_SHANK_LENGTH = 0.246  # of height
+WINTER_SHANK_FOOT_COM = 0.606  # of shank length, from the knee
+WINTER_SHANK_FOOT_GYRATION = 0.416  # of shank length, about the COM
+WINTER_FOOT_LENGTH = 0.152  # of height
+WINTER_ANKLE_HEIGHT = 0.039  # of height
+# Heel and toe contact points as fractions of foot length behind/ahead of the ankle; they give
+# 6 cm and 20 cm for the shared subject's 29.2 cm foot (SPEC 4.3).
+HEEL_FRACTION = 0.206
+TOE_FRACTION = 0.686
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A subject's body and leg. Optional segment values left ``None`` come from Winter."""
+
+    mass_kg: float
+    """Whole-body mass, kg."""
+    height_m: float
+    """Standing height, m."""
+    name: str = "subject"
+    thigh_length_m: float | None = None
+    """Hip to knee joint centre, m."""
+    shank_length_m: float | None = None
+    """Knee to ankle joint centre, m."""
+    thigh_mass_kg: float | None = None
+    shank_foot_mass_kg: float | None = None
+    """Shank plus foot, kg."""
+    foot_length_m: float | None = None
+    ankle_height_m: float | None = None
+    fes_strength: float = 0.7
+    """Strength of stimulated muscle relative to voluntary (SPEC 3.1)."""
+    orthosis_mass_kg: float = 0.5
+    orthosis_offset_m: float = 0.30
+    """Orthosis point mass below the knee, m."""
+    orthosis_angle_rad: float = 0.0
+    """Locked ankle angle, rad, + = dorsiflexion (0 = foot at right angles to the shank)."""
+    source: str = "in code"
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    # Resolved segment values (Winter's fractions where the subject has none).
+    @property
+    def thigh_length(self) -> float:
+        """Hip to knee, m."""
+        return _or(self.thigh_length_m, WINTER_THIGH_LENGTH * self.height_m)
+
+    @property
+    def shank_length(self) -> float:
+        """Knee to ankle, m."""
+        return _or(self.shank_length_m, WINTER_SHANK_LENGTH * self.height_m)
+
+    @property
+    def thigh_mass(self) -> float:
+        """kg."""
+        return _or(self.thigh_mass_kg, WINTER_THIGH_MASS * self.mass_kg)
+
+    @property
+    def shank_foot_mass(self) -> float:
+        """kg."""
+        return _or(self.shank_foot_mass_kg, WINTER_SHANK_FOOT_MASS * self.mass_kg)
+
+    @property
+    def foot_length(self) -> float:
+        """m."""
+        return _or(self.foot_length_m, WINTER_FOOT_LENGTH * self.height_m)
+
+    @property
+    def ankle_height(self) -> float:
+        """Ankle centre above the sole, m."""
+        return _or(self.ankle_height_m, WINTER_ANKLE_HEIGHT * self.height_m)
+
+    @property
+    def leg_length(self) -> float:
+        """Hip to sole with a straight knee, m."""
+        return self.thigh_length + self.shank_length + self.ankle_height
+
+    def resolved(self) -> dict:
+        """Every field and resolved segment value, for results and recordings."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("thigh_length", "shank_length", "thigh_mass", "shank_foot_mass",
+                     "foot_length", "ankle_height"):
+            out[name] = getattr(self, name)
+        return out
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+# (field, lower, upper, unit) physical bounds used by validate().
+_BOUNDS = {
+    "mass_kg": (10.0, 300.0, "kg"),
+    "height_m": (0.5, 2.6, "m"),
+    "thigh_length_m": (0.1, 1.0, "m"),
+    "shank_length_m": (0.1, 1.0, "m"),
+    "thigh_mass_kg": (0.5, 60.0, "kg"),
+    "shank_foot_mass_kg": (0.3, 30.0, "kg"),
+    "foot_length_m": (0.05, 0.5, "m"),
+    "ankle_height_m": (0.02, 0.3, "m"),
+    "fes_strength": (0.01, 2.0, ""),
+    "orthosis_mass_kg": (0.0, 10.0, "kg"),
+    "orthosis_offset_m": (0.0, 1.0, "m"),
+    "orthosis_angle_rad": (-0.8, 0.8, "rad"),
+}
+
+
+def validate(subject: Subject, path: str | Path | None = None, lines: dict | None = None) -> None:
+    """Raise InputError for a non-physical subject (non-finite, non-positive, out of range)."""
+    lines = lines or {}
+    for name, (lo, hi, unit) in _BOUNDS.items():
+        value = getattr(subject, name)
+        if value is None:
+            continue
+        where = {"path": path, "line": lines.get(name), "column": name}
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{name} is {value!r}", expected="a number", **where)
+        if not math.isfinite(value):
+            raise InputError(f"{name} is {value}", expected="a finite number", **where)
+        if not lo <= value <= hi:
+            raise InputError(f"{name} = {value} {unit} is not physical",
+                             expected=f"{lo} to {hi} {unit}", **where)
+    if subject.thigh_mass + subject.shank_foot_mass >= subject.mass_kg:
+        raise InputError("the leg segments weigh as much as the whole body", path=path,
+                         expected="thigh and shank+foot mass below the body mass")
+
+
+# Quantities of the segments.csv layout we read, mapped to Subject fields, with their unit.
+_SEGMENT_QUANTITIES = {
+    "body_mass": ("mass_kg", "kg"),
+    "height": ("height_m", "m"),
+    "thigh_length_HJC_KJC": ("thigh_length_m", "m"),
+    "shank_length_KJC_AJC": ("shank_length_m", "m"),
+    "thigh_mass": ("thigh_mass_kg", "kg"),
+    "foot_length_heel_to_toe_markers": ("foot_length_m", "m"),
+    "ankle_height_static": ("ankle_height_m", "m"),
+}
+_SEGMENT_COLUMNS = ("source", "quantity", "value", "unit")
+
+
+def load_subject(path: str | Path) -> Subject:
+    """Read a subject from a TOML file or a ``segments.csv`` layout file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", path=path, expected="a subject .toml or segments .csv")
+    if path.suffix.lower() == ".csv":
+        return _load_segments_csv(path)
+    return _load_toml(path)
+
+
+def _load_toml(path: Path) -> Subject:
+    text = path.read_text(encoding="utf-8")
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML ({exc})", path=path) from None
+    table = doc.get("subject", doc)
+    known = {f.name for f in fields(Subject)} - {"source"}
+    lines = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        key = line.split("=", 1)[0].strip()
+        if "=" in line and key in known:
+            lines[key] = number
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise InputError(f"unknown field '{unknown[0]}'", path=path, line=lines.get(unknown[0]),
+                         expected="one of " + ", ".join(sorted(known)))
+    for required in ("mass_kg", "height_m"):
+        if required not in table:
+            raise InputError(f"missing field '{required}'", path=path, column=required,
+                             expected="mass_kg and height_m in the [subject] table")
+    values = dict(table)
+    return _build(values, path, lines)
+
+
+def _build(values: dict, path: Path, lines: dict) -> Subject:
+    values.setdefault("name", path.stem)
+    values["source"] = str(path)
+    for name, value in values.items():
+        if name in _BOUNDS and isinstance(value, int) and not isinstance(value, bool):
+            values[name] = float(value)
+    probe = Subject.__new__(Subject)  # validate with line numbers before the dataclass does
+    for f in fields(Subject):
+        object.__setattr__(probe, f.name, values.get(f.name, f.default))
+    validate(probe, path, lines)
+    return Subject(**values)
+
+
+def _load_segments_csv(path: Path) -> Subject:
+    with path.open(newline="", encoding="utf-8") as handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None:
+            raise InputError("the file is empty", path=path, line=1,
+                             expected="a header " + ",".join(_SEGMENT_COLUMNS))
+        header = [h.strip() for h in header]
+        missing = [c for c in _SEGMENT_COLUMNS if c not in header]
+        if missing:
+            raise InputError(f"missing column '{missing[0]}'", path=path, line=1,
+                             expected="columns " + ",".join(_SEGMENT_COLUMNS))
+        col = {name: header.index(name) for name in _SEGMENT_COLUMNS}
+        values: dict = {}
+        lines: dict = {}
+        shank = foot = None
+        for number, row in enumerate(reader, start=2):
+            if not row or not "".join(row).strip():
+                continue
+            if len(row) < len(header):
+                raise InputError(f"row has {len(row)} fields", path=path, line=number,
+                                 expected=f"{len(header)} fields")
+            quantity, unit = row[col["quantity"]].strip(), row[col["unit"]].strip()
+            if quantity not in _SEGMENT_QUANTITIES and quantity not in ("shank_mass", "foot_mass"):
+                continue
+            try:
+                value = float(row[col["value"]])
+            except ValueError:
+                raise InputError(f"value '{row[col['value']]}' of {quantity} is not a number",
+                                 path=path, line=number, column="value") from None
+            expected_unit = "kg" if quantity.endswith("mass") else "m"
+            if quantity in _SEGMENT_QUANTITIES:
+                expected_unit = _SEGMENT_QUANTITIES[quantity][1]
+            if unit != expected_unit:
+                raise InputError(f"{quantity} is in '{unit}'", path=path, line=number,
+                                 column="unit", expected=f"'{expected_unit}'")
+            if quantity == "shank_mass":
+                shank = value
+                lines["shank_foot_mass_kg"] = number
+            elif quantity == "foot_mass":
+                foot = value
+                lines["shank_foot_mass_kg"] = number
+            else:
+                field = _SEGMENT_QUANTITIES[quantity][0]
+                values[field] = value
+                lines[field] = number
+            if "name" not in values and row[col["source"]].strip():
+                values["name"] = row[col["source"]].strip()
+        if shank is not None:
+            values["shank_foot_mass_kg"] = shank + (foot or 0.0)
+    for required, quantity in (("mass_kg", "body_mass"), ("height_m", "height")):
+        if required not in values:
+            raise InputError(f"no row for quantity '{quantity}'", path=path, column="quantity",
+                             expected=f"a '{quantity}' row")
+    return _build(values, path, lines)
+
+
+def default_subject() -> Subject:
+    """The shared recording's subject (OpenSim subject01), shipped with the package."""
+    subject = _load_toml(DATA_DIR / "opensim_subject01.toml")
+    return replace(subject, source="fes_mujoco/data/opensim_subject01.toml")

@@ -1,0 +1,32 @@
+"""Shared fixtures: the shipped subject and template, and the shared recording when present."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from fes_mujoco.gait import load_template
+from fes_mujoco.subject import default_subject
+
+SHARED_DATA = Path(os.environ.get(
+    "FES_MUJOCO_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+RECORDING = SHARED_DATA / "opensim_subject01"
+
+
+@pytest.fixture(scope="session")
+def subject():
+    return default_subject()
+
+
+@pytest.fixture(scope="session")
+def template():
+    return load_template()
+
+
+@pytest.fixture(scope="session")
+def recording_dir():
+    if not (RECORDING / "gait.csv").is_file():
+        pytest.skip(f"shared recording not found at {RECORDING}")
+    return RECORDING
