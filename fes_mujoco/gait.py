@@ -21,6 +21,7 @@ from .errors import InputError
 
 GRAVITY = 9.81  # m/s²
 STANCE_THRESHOLD_N = 20.0  # N, vertical GRF that marks heel strike / toe off
+MIN_SWING_TO_STANCE = 0.4  # shortest swing/stance ratio taken as a complete last stride
 PHASE_SAMPLES = 200  # points per stride on the mean-stride grid
 MAX_HARMONICS = 40
 TEMPLATE_FILE = Path(__file__).resolve().parent / "data" / "gait_template.json"
@@ -304,9 +305,24 @@ def heel_strikes(rec: GaitRecording) -> np.ndarray:
     starts_at_hs = STANCE_THRESHOLD_N <= fz[0] < STANCE_THRESHOLD_N + 0.05 * np.max(fz)
     if starts_at_hs:
         hs = np.concatenate([[time[0]], hs])
-        if fz[-1] < STANCE_THRESHOLD_N and len(time) > 1:
-            hs = np.concatenate([hs, [time[-1] + (time[-1] - time[-2])]])
+        closing = time[-1] + (time[-1] - time[-2])
+        to = crossings(time, fz, STANCE_THRESHOLD_N, rising=False)
+        if fz[-1] < STANCE_THRESHOLD_N and to.size and _plausible_close(hs, to[-1], closing):
+            hs = np.concatenate([hs, [closing]])
     return hs
+
+
+def _plausible_close(hs: np.ndarray, last_toe_off: float, closing: float) -> bool:
+    """A closing heel strike after the last row is believed only for a full-length swing
+    (at least MIN_SWING_TO_STANCE of the stance before it) and, when other strides exist, a
+    stride within 10 % of their mean."""
+    stance = last_toe_off - hs[-1]
+    if stance <= 0 or (closing - last_toe_off) < MIN_SWING_TO_STANCE * stance:
+        return False
+    if hs.size >= 2:
+        mean = float(np.mean(np.diff(hs)))
+        return abs((closing - hs[-1]) - mean) <= 0.1 * mean
+    return True
 
 
 @dataclass(frozen=True)

@@ -200,7 +200,7 @@ def _load_toml(path: Path) -> Subject:
     lines = {}
     for number, line in enumerate(text.splitlines(), start=1):
         key = line.split("=", 1)[0].strip()
-        if "=" in line and key in known:
+        if "=" in line and key and not key.startswith(("#", "[")):
             lines[key] = number
     unknown = sorted(set(table) - known)
     if unknown:

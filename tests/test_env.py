@@ -1,0 +1,43 @@
+"""The patient as a dm_env environment: specs, finite observations, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fes_mujoco.env import patient_env
+from fes_mujoco.plants import MUJOCO_PLANTS
+
+
+def _rollout(plant, seed, steps=150):
+    env = patient_env(plant, seed=seed, time_limit=steps * 0.001)
+    ts = env.reset()
+    rng = np.random.default_rng(0)
+    obs = [ts.observation]
+    while not ts.last():
+        ts = env.step(rng.uniform(-1, 1, 2))
+        obs.append(ts.observation)
+    return {k: np.array([o[k] for o in obs]) for k in obs[0]}
+
+
+@pytest.mark.parametrize("plant", MUJOCO_PLANTS)
+def test_env_observations_finite_and_named(plant):
+    out = _rollout(plant, seed=1)
+    assert set(out) == {"joint_angles", "joint_velocities", "reference_angles",
+                        "reference_velocities", "grf", "activations"}
+    assert len(out["joint_angles"]) == 151
+    for k, v in out.items():
+        assert np.all(np.isfinite(v)), k
+
+
+def test_env_action_spec():
+    spec = patient_env("replayed_grf").action_spec()
+    assert spec.shape == (2,) and spec.minimum == -1.0 and spec.maximum == 1.0
+
+
+@pytest.mark.parametrize("plant", ["replayed_grf", "contact"])
+def test_env_same_seed_identical_arrays(plant):
+    a, b, c = _rollout(plant, 5), _rollout(plant, 5), _rollout(plant, 6)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert not np.array_equal(a["joint_angles"], c["joint_angles"])

@@ -1,0 +1,152 @@
+"""SPEC 4: the MuJoCo plants against the analytic oracle, standing, warnings, rates."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from fes_mujoco import analytic
+from fes_mujoco.cli import pseudo_random_stimulation
+from fes_mujoco.gait import Fourier, GaitTemplate
+from fes_mujoco.model import build_model, leg_geometry
+from fes_mujoco.plants import PLANTS, PlantConfig, make_plant, substeps
+
+
+@pytest.mark.parametrize("with_grf", [False, True])
+def test_replayed_grf_accelerations_equal_analytic(with_grf):
+    plant = make_plant("replayed_grf")
+    m, d = plant.model, plant.data
+    rng = np.random.default_rng(7 + with_grf)
+    worst = 0.0
+    for _ in range(300):
+        q = rng.uniform([-0.1, -0.6], [1.4, 0.8])
+        qd = rng.uniform(-8, 8, 2)
+        tau = rng.uniform(-100, 100, 2)
+        acc = rng.uniform(-6, 6, 2)
+        force = rng.uniform([-150, 0], [150, 900]) if with_grf else np.zeros(2)
+        cop, hip_z = rng.uniform(-0.3, 0.4), rng.uniform(0.85, 0.98)
+        mujoco.mj_resetData(m, d)
+        d.qpos[plant._qk], d.qpos[plant._qh] = q
+        d.qvel[plant._vk], d.qvel[plant._vh] = qd
+        m.opt.gravity[:] = (-acc[0], 0.0, -9.81 - acc[1])
+        d.ctrl[m.actuator("knee_passive").id] = tau[0]
+        d.ctrl[m.actuator("hip_passive").id] = tau[1]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_applyFT(m, d, np.array([force[0], 0.0, force[1]]), np.zeros(3),
+                          plant._hip0 + np.array([cop, 0.0, -hip_z]), plant._foot,
+                          d.qfrc_applied)
+        mujoco.mj_forward(m, d)
+        got = np.array([d.qacc[plant._vk], d.qacc[plant._vh]])
+        want = analytic.accelerations(plant.geometry, q, qd, tau, acc, force, (cop, -hip_z))
+        worst = max(worst, np.max(np.abs(got - want)) / np.max(np.abs(want)))
+    assert worst <= 1e-6
+
+
+def test_replayed_grf_run_equals_analytic_plant():
+    """The whole replayed-GRF loop (muscles, hip drive, GRF) matches eq 25 over 0.5 s."""
+    u = pseudo_random_stimulation(3, 500)
+    a, b = make_plant("replayed_grf"), make_plant("analytic")
+    for i in range(len(u)):
+        a.step(*u[i])
+        b.step(*u[i])
+    assert np.allclose(a.joint_state(), b.joint_state(), rtol=1e-6, atol=1e-8)
+
+
+def test_model_mass_and_joint_signs(subject):
+    m = build_model(subject, root="sliding")
+    assert m.body_subtreemass[m.body("pelvis").id] == pytest.approx(subject.mass_kg)
+    d = mujoco.MjData(m)
+    d.qpos[m.jnt_qposadr[m.joint("hip").id]] = 0.3  # hip flexion: knee moves forward
+    mujoco.mj_kinematics(m, d)
+    assert d.xpos[m.body("shank").id][0] > 0.1
+    d.qpos[m.jnt_qposadr[m.joint("hip").id]] = 0.0
+    d.qpos[m.jnt_qposadr[m.joint("knee").id]] = 0.5  # knee flexion: ankle moves back
+    mujoco.mj_kinematics(m, d)
+    assert d.xpos[m.body("foot").id][0] < -0.1
+
+
+def test_analytic_energy_is_conserved_without_torques(subject):
+    g = leg_geometry(subject)
+    q, qd = np.array([0.6, 0.4]), np.array([0.0, 1.0])
+    e0 = analytic.energy(g, q, qd)
+    dt = 1e-4
+    for _ in range(10000):  # 1 s, RK4
+        def f(s):
+            return np.concatenate([s[2:], analytic.accelerations(g, s[:2], s[2:], (0.0, 0.0))])
+        s = np.concatenate([q, qd])
+        k1 = f(s)
+        k2 = f(s + dt / 2 * k1)
+        k3 = f(s + dt / 2 * k2)
+        k4 = f(s + dt * k3)
+        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        q, qd = s[:2], s[2:]
+    assert analytic.energy(g, q, qd) == pytest.approx(e0, abs=1e-6)
+
+
+def _standing_template(subject, share):
+    def const(v):
+        return Fourier(v, (), (), 1.0)
+    weight = subject.mass_kg * 9.81
+    channels = {"knee": const(0.0), "thigh": const(0.0), "hip_x": const(0.0),
+                "hip_z": const(subject.leg_length), "grf_x": const(0.0),
+                "grf_z": const(share * weight), "cop_rel": const(0.0)}
+    return GaitTemplate(1.0, 1.0, 0.0, subject.mass_kg, channels,
+                        provenance={"leg_length_m": subject.leg_length})
+
+
+@pytest.mark.parametrize("share", [0.5, 1.0])
+def test_quiet_standing_grf_equals_carried_weight(subject, share):
+    """Compliant support without its spring: the foot carries what the support does not."""
+    tpl = _standing_template(subject, share)
+    plant = make_plant("contact", subject, tpl, PlantConfig(support_frequency_hz=0.0))
+    for _ in range(2000):  # 2 s; a stiff joint servo holds the straight leg
+        qk, vk, qh, vh = plant.joint_state()
+        plant.external_torque = [-plant.passive_torque("knee") - 2000 * qk - 100 * vk,
+                                 -plant.passive_torque("hip") - 2000 * qh - 100 * vh]
+        plant.step(0.0, 0.0)
+    carried = share * subject.mass_kg * 9.81
+    assert plant.foot_grf()[1] == pytest.approx(carried, rel=0.01)
+    assert plant.warnings() == {}
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_every_plant_steps_one_second_without_warnings(name):
+    plant = make_plant(name)
+    u = pseudo_random_stimulation(11, 1000)
+    for i in range(len(u)):
+        plant.step(*u[i])
+    assert plant.time == pytest.approx(1.0)
+    assert plant.warnings() == {}
+    assert np.all(np.isfinite(plant.joint_state()))
+
+
+def test_contact_plant_follows_hip_path_and_touches_floor():
+    plant = make_plant("contact_imposed")
+    peak = 0.0
+    for _ in range(600):
+        plant.step(0.0, 0.0)
+        peak = max(peak, plant.foot_grf()[1])
+    x, z = plant.hip_position()
+    k = plant.k
+    assert x == pytest.approx(plant.ref.hip_x[k], abs=1e-3)
+    assert z == pytest.approx(plant.ref.hip_z[k], abs=1e-3)
+    assert peak > 100.0  # the foot meets the floor in stance
+
+
+@pytest.mark.parametrize("control, physics", [(0.0015, 0.001), (0.0007, 0.0005), (0.0002, 0.0005)])
+def test_control_period_must_be_multiple_of_physics_step(control, physics):
+    with pytest.raises(ValueError, match="integer multiple"):
+        PlantConfig(physics_dt=physics, control_dt=control)
+
+
+def test_substeps_count():
+    assert substeps(0.001, 0.0005) == 2
+    assert substeps(0.002, 0.0005) == 4
+
+
+def test_unknown_plant_name():
+    with pytest.raises(ValueError, match="unknown plant"):
+        make_plant("hanging")
