@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from fes_mujoco.errors import InputError
 from fes_mujoco.gait import (
     TEMPLATE_FILE,
     Fourier,

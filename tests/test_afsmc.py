@@ -1,0 +1,74 @@
+"""AFSMC building blocks (SPEC 6): fuzzy basis, regularised inverse, step contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.afsmc import Afsmc, AfsmcConfig, regularised_inverse
+from controllers.fuzzy import FuzzyBasis, FuzzyPartition
+from fes_mujoco.muscles import split_stimulation
+
+PART = FuzzyPartition.uniform([0.0, -8.0, -0.4, -4.0], [1.3, 8.0, 0.5, 4.0], n=3)
+
+
+def test_basis_non_negative_sums_to_one_everywhere():
+    basis = FuzzyBasis(PART)
+    rng = np.random.default_rng(0)
+    for scale in (1.0, 10.0, 1e3, 1e6):
+        for _ in range(200):
+            psi = basis(rng.normal(0, scale, 4))
+            assert psi.shape == (81,)
+            assert np.all(psi >= 0) and np.all(np.isfinite(psi))
+            assert psi.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_basis_peaks_at_a_rule_centre():
+    basis = FuzzyBasis(PART)
+    x = [PART.centres[j][1] for j in range(4)]  # the middle rule, index 40
+    assert basis(x).argmax() == 40
+
+
+@pytest.mark.parametrize("g", [np.zeros((2, 2)), np.array([[0.1, 0.1], [0.1, 0.1]]),
+                               np.array([[3.0, 0.0], [0.0, 0.0]]), np.array([[2.0, 1.0],
+                                                                             [0.5, 4.0]])])
+def test_regularised_inverse_finite_and_correct(g):
+    eps0 = 0.1
+    ginv, a0 = regularised_inverse(g, eps0)
+    u, sig, vt = np.linalg.svd(g)
+    expected = vt.T @ np.diag(sig / (eps0 + sig ** 2)) @ u.T
+    assert np.all(np.isfinite(ginv)) and np.allclose(ginv, expected, atol=1e-12)
+    # identity of appendix A: G G^T (eps0 I + G G^T)^-1 = I - eps0 (eps0 I + G G^T)^-1
+    assert np.allclose(g @ ginv, np.eye(2) - a0, atol=1e-12)
+
+
+def test_zero_g_gives_zero_equivalent_control():
+    ctrl = Afsmc(PART, AfsmcConfig(theta0=0.0))
+    u = ctrl.step(0.0, [0.1, 0.0, 0.1, 0.0], ((0.2, 0.2), (0.0, 0.0), (0.0, 0.0)))
+    assert np.all(ctrl.state.u_eq == 0.0) and np.all(np.isfinite(u))
+
+
+def test_output_bounded_and_reset_restores():
+    ctrl = Afsmc(PART)
+    rng = np.random.default_rng(1)
+    first = [ctrl.step(0.001 * i, rng.normal(0, 1, 4), rng.normal(0, 1, (3, 2)))
+             for i in range(50)]
+    assert all(np.all(np.abs(u) <= 1.0) for u in first)
+    ctrl.reset()
+    rng = np.random.default_rng(1)
+    again = [ctrl.step(0.001 * i, rng.normal(0, 1, 4), rng.normal(0, 1, (3, 2)))
+             for i in range(50)]
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+
+
+def test_split_never_both_each_in_unit_interval():
+    for u in np.linspace(-3, 3, 6001):
+        fl, ex = split_stimulation(float(u))
+        assert 0.0 <= fl <= 1.0 and 0.0 <= ex <= 1.0 and fl * ex == 0.0
+
+
+@pytest.mark.parametrize("field, value", [("eta_f", 0.0), ("eps0", -1.0), ("k1", -5.0),
+                                          ("boundary_layer", 0.0)])
+def test_gains_out_of_range(field, value):
+    with pytest.raises(ValueError, match=field):
+        AfsmcConfig(**{field: value})
