@@ -204,14 +204,13 @@ def _column(labels, data, name, path, first_line, *, finite=True) -> np.ndarray:
 
 def _grf_columns(labels: list[str]) -> tuple[str, str, str] | None:
     """The right foot's (vx, vy, px) GRF labels: 'right' names first, else the first set."""
-    sets = [lab[: -len("vx")] for lab in labels if lab.endswith("force_vx")]
+    sets = [lab[: -len("vx")] for lab in labels
+            if lab.endswith("force_vx") and lab[:-2] + "vy" in labels and lab[:-2] + "px" in labels]
     if not sets:
         return None
     right = [s for s in sets if "right" in s.lower() or s.lower().startswith("r_")]
     prefix = (right or sets)[0]
-    point = prefix.replace("force_", "force_p") if prefix + "px" not in labels else prefix + "p"
-    px = prefix + "px" if prefix + "px" in labels else point + "x"
-    return prefix + "vx", prefix + "vy", px
+    return prefix + "vx", prefix + "vy", prefix + "px"
 
 
 def read_opensim(ik_path: str | Path, grf_path: str | Path) -> GaitRecording:
@@ -445,7 +444,7 @@ class GaitTemplate:
                              expected="a file written by 'fes-mujoco fit-template'") from None
 
 
-def mean_stride(rec: GaitRecording, body_mass_kg: float) -> dict:
+def mean_stride(rec: GaitRecording) -> dict:
     """Average the strides onto a phase grid: channels, stride time, toe off, speed."""
     hs = heel_strikes(rec)
     if hs.size < 2:
@@ -517,7 +516,7 @@ def fit_template(rec: GaitRecording, body_mass_kg: float | None = None) -> GaitT
     if mass is None:
         raise InputError("the body mass is unknown", path=rec.source,
                          expected="a subject file, or left-foot GRF to estimate it")
-    ms = mean_stride(rec, mass)
+    ms = mean_stride(rec)
     period = ms["period"]
     chans, harmonics, rms = {}, {}, {}
     for name, values in ms["channels"].items():
