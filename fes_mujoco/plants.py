@@ -148,7 +148,7 @@ class Plant:
     def reference_state(self):
         """(q_d, q_d', q_d'') of (knee, hip) at the current time."""
         r, k = self.ref, self.k
-        self.ref.ensure(k)
+        r.ensure(k)
         return ((r.knee[k], r.hip[k]), (r.knee_d[k], r.hip_d[k]), (r.knee_dd[k], r.hip_dd[k]))
 
     def _muscle_torques(self) -> tuple:
