@@ -1,0 +1,125 @@
+"""SPEC 8 scenarios: what changes in the plant, applied once per control step.
+
+All randomness comes from one ``numpy.random.Generator`` seeded by the run's seed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.signal import butter, lfilter
+
+from . import analytic
+from .muscles import JointMuscles, MuscleParameters
+from .plants import Plant
+
+SCENARIOS = ("fixed", "disturbance", "time_varying", "fatigue")
+NOISE_CUTOFF_HZ = 5.0  # Butterworth low-pass of the process noise (SPEC 8)
+NOISE_FRACTION = 0.2  # noise SD as a fraction of the joint's peak reference torque
+DISTURBANCE_NM = 150.0  # N·m on the thigh at the hip
+# (start s, duration s, sign): posterior (extending) then anterior (flexing)
+DISTURBANCES = ((1.3, 1.2, -1.0), (3.75, 1.2, 1.0))
+VARIATION = 0.8  # time_varying: every c and d within ±80 % of nominal
+VARIATION_MAX_HZ = 0.5  # highest frequency in the smooth random variation
+FATIGUE_FLOOR = 0.5  # muscle gain tends to 50 %
+FATIGUE_TAU_S = 30.0  # s
+STRIDES = {"fixed": 5, "disturbance": 5, "time_varying": 5, "fatigue": 25}
+
+
+def peak_reference_torques(plant: Plant) -> tuple[float, float]:
+    """Peak |joint torque| (knee, hip) over one stride from inverse dynamics of the reference
+    on eq 25 (with the recorded hip path and GRF), N·m."""
+    r, g = plant.ref, plant.geometry
+    n = int(round(plant.template.stride_time / plant.dt))
+    r.ensure(n)
+    peak = np.zeros(2)
+    for k in range(0, n, 5):
+        q, qd = (r.knee[k], r.hip[k]), (r.knee_d[k], r.hip_d[k])
+        qdd = np.array([r.knee_dd[k], r.hip_dd[k]])
+        hip_acc = (r.hip_ax[k], r.hip_az[k])
+        grf, cop = (r.grf_x[k], r.grf_z[k]), (r.cop_rel[k], -r.hip_z[k])
+        tau = (analytic.mass_matrix(g, q) @ qdd + analytic.bias(g, q, qd, hip_acc)
+               - analytic.force_torques(g, q, grf, cop))
+        peak = np.maximum(peak, np.abs(tau))
+    return float(peak[0]), float(peak[1])
+
+
+def process_noise(rng: np.random.Generator, n: int, dt: float, sd: tuple[float, float],
+                  ) -> np.ndarray:
+    """(n, 2) white noise through a 5 Hz Butterworth low-pass, scaled to SD ``sd`` per joint."""
+    b, a = butter(2, NOISE_CUTOFF_HZ, fs=1.0 / dt)
+    white = rng.standard_normal((n + 2000, 2))
+    out = lfilter(b, a, white, axis=0)[2000:]  # drop the filter's start-up
+    return out / out.std(axis=0) * np.asarray(sd)
+
+
+def smooth_variation(rng: np.random.Generator, t: np.ndarray, count: int) -> np.ndarray:
+    """(len(t), count) smooth random signals within [-1, 1] (sums of slow sinusoids)."""
+    freqs = rng.uniform(0.05, VARIATION_MAX_HZ, size=(count, 4))
+    phases = rng.uniform(0, 2 * math.pi, size=(count, 4))
+    amps = rng.uniform(0.5, 1.0, size=(count, 4))
+    x = np.einsum("ck,tck->tc", amps, np.sin(2 * math.pi * freqs[None] * t[:, None, None]
+                                            + phases[None]))
+    return x / amps.sum(axis=1)  # |x| <= 1
+
+
+@dataclass
+class Scenario:
+    """Per-control-step changes to a plant; build with ``make_scenario``."""
+
+    name: str
+    noise: np.ndarray
+    """(n, 2) process noise torque, N·m."""
+    nominal: MuscleParameters
+    variation: np.ndarray | None = None
+    """(n, 24) time_varying factors in [-1, 1]: per joint (knee, hip) its 3 + 3 c's and 6 d's."""
+    fatigue: bool = False
+
+    def disturbance(self, t: float) -> float:
+        """Hip disturbance torque at t, N·m (flexion positive)."""
+        if self.name != "disturbance":
+            return 0.0
+        return sum(sign * DISTURBANCE_NM for start, length, sign in DISTURBANCES
+                   if start <= t < start + length)
+
+    def apply(self, plant: Plant, i: int) -> None:
+        """Set the plant for control step i (time plant.time)."""
+        t = plant.time
+        v = self.noise[i]
+        plant.external_torque = [float(v[0]), float(v[1]) + self.disturbance(t)]
+        p = self.nominal
+        if self.variation is not None:
+            p = _vary(p, 1.0 + VARIATION * self.variation[i])
+        if self.fatigue:
+            gain = FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / FATIGUE_TAU_S)
+            p = replace(p, fatigue=(gain,) * 4)
+        if p is not self.nominal or i == 0:
+            plant.muscles.set_parameters(p)
+
+
+def _vary(p: MuscleParameters, f: np.ndarray) -> MuscleParameters:
+    """Scale each joint's 3 + 3 c's and 6 d's by the factors f (12 per joint, knee first)."""
+    def joint(j: JointMuscles, g) -> JointMuscles:
+        return replace(j, flexor_c=tuple(c * x for c, x in zip(j.flexor_c, g[0:3], strict=True)),
+                       extensor_c=tuple(c * x for c, x in zip(j.extensor_c, g[3:6], strict=True)),
+                       d=tuple(d * x for d, x in zip(j.d, g[6:12], strict=True)))
+    return replace(p, knee=joint(p.knee, f[:12]), hip=joint(p.hip, f[12:]))
+
+
+def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None,
+                  ) -> tuple[Scenario, int]:
+    """The scenario and its number of control steps for this plant."""
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; expected one of {', '.join(SCENARIOS)}")
+    strides = STRIDES[name] if strides is None else strides
+    if not (isinstance(strides, int) and strides >= 1):
+        raise ValueError(f"strides must be a whole number >= 1, got {strides!r}")
+    dt = plant.config.control_dt
+    n = int(round(strides * plant.template.stride_time / dt))
+    rng = np.random.default_rng(seed)
+    peak = peak_reference_torques(plant)
+    noise = process_noise(rng, n, dt, tuple(NOISE_FRACTION * x for x in peak))
+    variation = smooth_variation(rng, np.arange(n) * dt, 24) if name == "time_varying" else None
+    return Scenario(name, noise, plant.muscles.params, variation, name == "fatigue"), n
