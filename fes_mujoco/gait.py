@@ -79,7 +79,7 @@ def _check_time(time: np.ndarray, path, first_line: int) -> None:
                          expected="strictly increasing time")
 
 
-def _check_finite(name: str, column: str, values: np.ndarray, path, first_line: int) -> None:
+def _check_finite(column: str, values: np.ndarray, path, first_line: int) -> None:
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         raise InputError(f"value {values[bad[0]]} where a number is needed", path=path,
@@ -134,7 +134,7 @@ def read_gait_csv(path: str | Path) -> GaitRecording:
                 raise InputError(f"'{cell}' is not a number", path=path, line=i + 2,
                                  column=column) from None
         if channel not in NAN_ALLOWED:
-            _check_finite(channel, column, values, path, 2)
+            _check_finite(column, values, path, 2)
         if column in ("knee_flexion_deg", "thigh_angle_deg"):
             _check_angle_units(column, values, True, path)
         data[channel] = values * scale
@@ -198,7 +198,7 @@ def _column(labels, data, name, path, first_line, *, finite=True) -> np.ndarray:
         raise InputError(f"missing column '{name}'", path=path, expected=f"a '{name}' column")
     values = data[:, labels.index(name)]
     if finite:
-        _check_finite(name, name, values, path, first_line)
+        _check_finite(name, values, path, first_line)
     return values
 
 

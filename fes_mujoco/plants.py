@@ -141,6 +141,16 @@ class Plant:
         i = 0 if joint == "knee" else 2
         return self.torques[i] - self.torques[i + 1] + self.passive_torque(joint)
 
+    def foot_grf(self) -> tuple[float, float]:
+        """Ground reaction force on the foot (x, z), N: the replayed one
+        (plants with foot contact override this)."""
+        return self.grf_applied
+
+    def cop(self) -> float:
+        """Centre of pressure along x relative to the hip, m (nan in swing)."""
+        k = max(self.k - 1, 0)
+        return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
+
     def joint_state(self) -> tuple[float, float, float, float]:
         """(x_K, x_K', x_H, x_H'), rad and rad/s: the paper's state order."""
         return (self.knee_angle(), self.knee_velocity(), self.hip_angle(), self.hip_velocity())
@@ -233,15 +243,6 @@ class ReplayedGrfPlant(MujocoPlant):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self._hip0 = self.model.body("pelvis").pos.copy()  # world position of the fixed hip
-
-    def foot_grf(self) -> tuple[float, float]:
-        """Ground reaction force on the foot (x, z), N: here the recorded one, replayed."""
-        return self.grf_applied
-
-    def cop(self) -> float:
-        """Centre of pressure along x relative to the hip, m (nan in swing)."""
-        k = max(self.k - 1, 0)
-        return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
 
     def _substep(self) -> None:
         m, d, r, k = self.model, self.data, self.ref, self.k
@@ -390,13 +391,6 @@ class AnalyticPlant(Plant):
 
     def hip_velocity(self) -> float:
         return float(self.qd[1])
-
-    def foot_grf(self) -> tuple[float, float]:
-        return self.grf_applied
-
-    def cop(self) -> float:
-        k = max(self.k - 1, 0)
-        return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
 
     def warnings(self) -> dict[str, int]:
         return {} if np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.qd)) else {
