@@ -40,6 +40,13 @@ class AfsmcConfig:
     """Initial value of every fuzzy parameter."""
     boundary_layer: float | None = None
     """phi (rad/s): sat(s/phi) instead of sgn(s); None = the paper's sgn."""
+    g_prior: tuple[tuple[float, float], tuple[float, float]] | None = None
+    """Initial G_hat (rad/s² per unit u, row = joint accelerated, column = joint stimulated)
+    for every rule; None = theta0 everywhere (the paper)."""
+    lead_s: float = 0.0
+    """Activation-lag compensation: u + lead_s du/dt before clipping, s; 0 = the paper."""
+    freeze_when_saturated: bool = False
+    """Hold the adaptation on control steps where u had to be clipped (anti-windup)."""
     s_threshold: float = 1e-9
     """||s|| below which the corrective control is 0, rad/s."""
     control_dt: float = 0.001
@@ -49,7 +56,7 @@ class AfsmcConfig:
         for name in ("eta_f", "eta_g", "eps0", "delta0", "control_dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("ebar_f", "ebar_g", "lam", "k0", "k1"):
+        for name in ("ebar_f", "ebar_g", "lam", "k0", "k1", "lead_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.boundary_layer is not None and not self.boundary_layer > 0:
@@ -92,8 +99,11 @@ class Afsmc:
 
     def reset(self) -> None:
         c, n, m = self.config, self.n_rules, self.m
-        self.state = AfsmcState(theta_f=np.full((m, n), c.theta0),
-                                theta_g=np.full((m, m, n), c.theta0))
+        theta_g = np.full((m, m, n), c.theta0)
+        if c.g_prior is not None:
+            theta_g[:] = np.asarray(c.g_prior, dtype=float)[:, :, None]
+        self.state = AfsmcState(theta_f=np.full((m, n), c.theta0), theta_g=theta_g)
+        self._u_prev: np.ndarray | None = None
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer
@@ -121,10 +131,16 @@ class Afsmc:
             u_c = s * gain / (c.delta0 * norm_s ** 2)  # eq 23 as SPEC 6 writes it
         else:
             u_c = np.zeros(self.m)
-        u = np.clip(u_eq + u_c, -1.0, 1.0)  # eq 22, clipped
+        u_raw = u_eq + u_c  # eq 22
+        if c.lead_s > 0.0:
+            prev = u_raw if self._u_prev is None else self._u_prev
+            self._u_prev = u_raw
+            u_raw = u_raw + c.lead_s * (u_raw - prev) / c.control_dt
+        u = np.clip(u_raw, -1.0, 1.0)
         # adaptation (eqs 20-21), explicit Euler at the control rate
-        st.theta_f -= c.control_dt * c.eta_f * np.outer(s, psi)
-        st.theta_g -= c.control_dt * c.eta_g * (s[:, None, None] * u_eq[None, :, None]
-                                                * psi[None, None, :])
+        if not (c.freeze_when_saturated and np.any(u != u_raw)):
+            st.theta_f -= c.control_dt * c.eta_f * np.outer(s, psi)
+            st.theta_g -= c.control_dt * c.eta_g * (s[:, None, None] * u_eq[None, :, None]
+                                                    * psi[None, None, :])
         st.s, st.u_eq, st.u_c, st.u, st.f_hat, st.g_hat = s, u_eq, u_c, u, f_hat, g_hat
         return u

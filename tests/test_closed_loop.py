@@ -16,7 +16,7 @@ PART = FuzzyPartition.uniform([0.0, -8.0, -0.4, -4.0], [1.3, 8.0, 0.5, 4.0], n=3
 
 
 def _run(name):
-    return run_closed_loop(make_plant(name), Afsmc(PART), 0.3)
+    return run_closed_loop(make_plant(name), Afsmc(PART), duration=0.3)
 
 
 def test_same_inputs_bit_identical_results():

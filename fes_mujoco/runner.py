@@ -1,0 +1,108 @@
+"""One run (controller x plant x scenario x seed) from names to a SPEC 12 result."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+from .closed_loop import Trace, run_closed_loop
+from .control import CONTROLLERS, MEMBERSHIPS, make_controller
+from .gait import GaitTemplate, load_template
+from .plants import GRAVITY, MUJOCO_PLANTS, PLANTS, Plant, PlantConfig, make_plant
+from .results import grf_metrics, tracking_metrics, versions
+from .scenarios import SCENARIOS, make_scenario
+from .subject import Subject, default_subject
+
+FOOTED_PLANTS = ("contact", "contact_imposed")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a run is, by name; ``strides`` None = the scenario's own (SPEC 8)."""
+
+    controller: str = "afsmc"
+    plant: str = "replayed_grf"
+    scenario: str = "fixed"
+    seed: int = 0
+    strides: int | None = None
+    physics_dt: float = 0.0005
+    control_dt: float = 0.001
+    memberships: int = MEMBERSHIPS
+
+    def __post_init__(self) -> None:
+        for value, names, what in ((self.controller, CONTROLLERS, "controller"),
+                                   (self.plant, PLANTS, "plant"),
+                                   (self.scenario, SCENARIOS, "scenario")):
+            if value not in names:
+                raise ValueError(f"unknown {what} {value!r}; expected one of {', '.join(names)}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
+        if self.strides is not None and not (isinstance(self.strides, int) and self.strides >= 1):
+            raise ValueError(f"strides must be a whole number >= 1, got {self.strides!r}")
+        if not (isinstance(self.memberships, int) and 1 <= self.memberships <= 7):
+            raise ValueError(f"memberships must be 1..7 per input, got {self.memberships!r}")
+        PlantConfig(physics_dt=self.physics_dt, control_dt=self.control_dt)
+
+
+@dataclass
+class Run:
+    """A finished (or stopped) run: its result object, trace, plant and controller."""
+
+    spec: RunSpec
+    result: dict
+    trace: Trace
+    plant: Plant
+    controller: object
+
+
+def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplate | None = None,
+            progress=None) -> Run:
+    """Build the plant, scenario and controller, run the closed loop, score it."""
+    subject = subject or default_subject()
+    template = template or load_template()
+    config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt)
+    plant = make_plant(spec.plant, subject, template, config)
+    scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides)
+    controller = make_controller(spec.controller, plant, spec.memberships)
+    start = time.perf_counter()
+    trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress)
+    wall = time.perf_counter() - start
+    sim = len(trace.t) * config.control_dt
+    metrics = tracking_metrics(trace, template.stride_time)
+    if spec.plant in FOOTED_PLANTS:
+        metrics.update(grf_metrics(trace, subject.mass_kg * GRAVITY))
+    strides = spec.strides if spec.strides is not None else round(
+        n * config.control_dt / template.stride_time)
+    result = {
+        "controller": spec.controller, "plant": spec.plant, "scenario": spec.scenario,
+        "seed": spec.seed, "strides": strides,
+        "completed": trace.completed, "stop": trace.stop,
+        "config": {"run": asdict(spec), "plant": _plant_config(config),
+                   "controller": _jsonable(asdict(controller.config)),
+                   "fuzzy_partition": {"centres": controller.basis.partition.centres,
+                                       "widths": controller.basis.partition.widths},
+                   "subject": subject.resolved(),
+                   "gait": {"stride_s": template.stride_time,
+                            "source": template.provenance.get("source", "?"),
+                            "hip_reference": config.hip_reference}},
+        "versions": versions(),
+        "metrics": metrics,
+        "timing": {"sim_s": sim, "wall_s": wall,
+                   "realtime_factor": sim / wall if wall > 0 else None},
+    }
+    return Run(spec, result, trace, plant, controller)
+
+
+def _plant_config(config: PlantConfig) -> dict:
+    return _jsonable(asdict(config))
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+__all__ = ["FOOTED_PLANTS", "MUJOCO_PLANTS", "Run", "RunSpec", "execute"]
