@@ -1,8 +1,11 @@
 """The ``fes-mujoco`` command: a thin face over functions a notebook could call.
 
-``fes-mujoco summary`` (the default) builds every plant for the subject and gait and steps each
-for one second under seeded pseudo-random stimulation; ``fes-mujoco fit-template`` fits the
-periodic gait template from a recording.
+``fes-mujoco run`` runs one controller on one plant in one scenario; ``fes-mujoco validate``
+runs every scenario for every controller and checks SPEC 13's targets; ``fes-mujoco summary``
+(the default) builds every plant and steps each for one second under seeded pseudo-random
+stimulation; ``fes-mujoco fit-template`` fits the periodic gait template from a recording.
+
+Exit status: 0 success; 1 a run stopped early or a target failed; 2 bad input.
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ import numpy as np
 
 from .errors import InputError
 from .gait import gait_from_files, load_template, save_template
-from .plants import PLANTS, PlantConfig, make_plant
+from .control import CONTROLLERS
+from .plants import MUJOCO_PLANTS, PLANTS, PlantConfig, make_plant
+from .scenarios import SCENARIOS
 from .subject import default_subject, load_subject
 
 SUMMARY_SECONDS = 1.0  # s of simulation per plant in the summary
@@ -80,6 +85,61 @@ def fit_template_cmd(args) -> int:
     return 0
 
 
+def run_cmd(args) -> int:
+    from .runner import RunSpec, execute
+    from .validate import Progress, write_json
+
+    spec = RunSpec(controller=args.controller, plant=args.plant, scenario=args.scenario,
+                   seed=args.seed, strides=args.strides, physics_dt=args.physics_dt,
+                   control_dt=args.control_dt, memberships=args.memberships)
+    subject = _subject(args)
+    template = _template(args, subject)
+    progress = Progress(1)
+    progress.begin(f"{spec.controller} {spec.plant} {spec.scenario}")
+    run = execute(spec, subject, template, progress)
+    if args.json:
+        write_json(args.json, run.result)
+    m = run.result["metrics"]
+    print(f"{spec.controller} on {spec.plant}, {spec.scenario}, seed {spec.seed}, "
+          f"{run.result['strides']} strides: MAE knee {m.get('mae_knee_deg', math.nan):.2f} deg,"
+          f" hip {m.get('mae_hip_deg', math.nan):.2f} deg; ATMA {m.get('atma_pct', math.nan):.1f}"
+          f" %; {run.result['timing']['realtime_factor'] or 0:.1f}x real time")
+    if not run.trace.completed:
+        print(f"fes-mujoco: run stopped at t = {run.trace.stop['t']:.4f} s: "
+              f"{run.trace.stop['signal']}" + (f"; partial result in {args.json}"
+                                                if args.json else ""), file=sys.stderr)
+        return 1
+    return 0
+
+
+def validate_cmd(args) -> int:
+    from .validate import validate
+
+    plants = list(MUJOCO_PLANTS) if args.plant == "all" else [args.plant]
+    subject = _subject(args)
+    template = _template(args, subject)
+    command = "fes-mujoco " + " ".join(sys.argv[1:]) if sys.argv[1:] else "fes-mujoco validate"
+    start = time.perf_counter()
+    code, results = validate(plants, args.out, quick=args.quick, seed=args.seed,
+                             subject=subject, template=template, figures=not args.no_figures,
+                             command=command)
+    print(f"wrote {args.out / 'results.json'} ({len(results)} runs), "
+          f"{args.out / 'checks.json'} and {args.out / 'report.md'} in "
+          f"{time.perf_counter() - start:.0f} s; "
+          + ("all checks pass" if code == 0 else "SOME CHECKS FAIL (see the report)"))
+    return code
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fes-mujoco", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command")
@@ -92,6 +152,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--physics-dt", type=float, default=0.0005)
     s.add_argument("--control-dt", type=float, default=0.001)
     s.set_defaults(func=summary)
+    r = sub.add_parser("run", parents=[common], help="one controller x plant x scenario run")
+    r.add_argument("--scenario", default="fixed", choices=SCENARIOS)
+    r.add_argument("--plant", default="replayed_grf", choices=MUJOCO_PLANTS + ("analytic",))
+    r.add_argument("--controller", default="afsmc", choices=CONTROLLERS)
+    r.add_argument("--strides", type=_positive_int, help="default: the scenario's (SPEC 8)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--physics-dt", type=float, default=0.0005, help="s")
+    r.add_argument("--control-dt", type=float, default=0.001, help="s")
+    r.add_argument("--memberships", type=_positive_int, default=3,
+                   help="fuzzy memberships per state input")
+    r.add_argument("--json", type=Path, help="write the result here")
+    r.set_defaults(func=run_cmd)
+    v = sub.add_parser("validate", parents=[common], help="every scenario and controller; "
+                       "report, figures, target checks")
+    v.add_argument("--plant", default="all", choices=("all",) + MUJOCO_PLANTS)
+    v.add_argument("--quick", action="store_true", help="fewer strides (what CI runs)")
+    v.add_argument("--out", type=Path, default=Path("logs/validate"))
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--no-figures", action="store_true")
+    v.set_defaults(func=validate_cmd)
     f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
     f.add_argument("--out", type=Path, required=True)
     f.set_defaults(func=fit_template_cmd)

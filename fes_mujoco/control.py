@@ -68,13 +68,15 @@ def reference_partition(plant: Plant, n: int = MEMBERSHIPS,
                                   n, margin)
 
 
-def controller_config(name: str, plant: Plant, **overrides) -> AfsmcConfig:
-    """The resolved configuration of a named controller for this plant."""
+def controller_config(name: str, plant: Plant, g_prior_scale: float = 1.0,
+                      **overrides) -> AfsmcConfig:
+    """The resolved configuration of a named controller for this plant; ``g_prior_scale``
+    multiplies the input-gain prior (sensitivity to a wrong prior)."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}")
     config = AfsmcConfig(control_dt=plant.config.control_dt)
     if name == "afsmc":
-        prior = input_gain_prior(plant)
+        prior = g_prior_scale * input_gain_prior(plant)
         config = replace(config, g_prior=tuple(tuple(float(x) for x in row) for row in prior),
                          **AFSMC_TUNED)
     return replace(config, **overrides) if overrides else config

@@ -28,6 +28,10 @@ class RunSpec:
     physics_dt: float = 0.0005
     control_dt: float = 0.001
     memberships: int = MEMBERSHIPS
+    noise: bool = True
+    """Process noise (SPEC 8); off only for ablations."""
+    overrides: tuple[tuple[str, object], ...] = ()
+    """Controller configuration changes, (field, value) pairs (ablations, sensitivity)."""
 
     def __post_init__(self) -> None:
         for value, names, what in ((self.controller, CONTROLLERS, "controller"),
@@ -62,8 +66,9 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     template = template or load_template()
     config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt)
     plant = make_plant(spec.plant, subject, template, config)
-    scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides)
-    controller = make_controller(spec.controller, plant, spec.memberships)
+    scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides, spec.noise)
+    controller = make_controller(spec.controller, plant, spec.memberships,
+                                 **dict(spec.overrides))
     start = time.perf_counter()
     trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress)
     wall = time.perf_counter() - start

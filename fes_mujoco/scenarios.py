@@ -109,8 +109,9 @@ def _vary(p: MuscleParameters, f: np.ndarray) -> MuscleParameters:
 
 
 def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None,
-                  ) -> tuple[Scenario, int]:
-    """The scenario and its number of control steps for this plant."""
+                  noise_on: bool = True) -> tuple[Scenario, int]:
+    """The scenario and its number of control steps for this plant (``noise_on`` False: no
+    process noise, for ablations; SPEC 8 has it on)."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; expected one of {', '.join(SCENARIOS)}")
     strides = STRIDES[name] if strides is None else strides
@@ -121,5 +122,7 @@ def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None
     rng = np.random.default_rng(seed)
     peak = peak_reference_torques(plant)
     noise = process_noise(rng, n, dt, tuple(NOISE_FRACTION * x for x in peak))
+    if not noise_on:
+        noise = np.zeros_like(noise)
     variation = smooth_variation(rng, np.arange(n) * dt, 24) if name == "time_varying" else None
     return Scenario(name, noise, plant.muscles.params, variation, name == "fatigue"), n

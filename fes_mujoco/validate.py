@@ -1,0 +1,154 @@
+"""``fes-mujoco validate``: every scenario for every controller on the chosen plants, written
+as results.json (after each run, so a failure loses nothing), report.md and figures."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from .control import CONTROLLERS
+from .figures import run_figure, stride_average_figure
+from .plants import GRAVITY
+from .report import markdown
+from .runner import RunSpec, execute
+from .scenarios import SCENARIOS, STRIDES
+from .targets import TARGET_CONTROLLER, checks
+
+# (label, controller, changes, process noise): leave-one-out ablation of afsmc's departures and
+# the sensitivity to the fuzzy partition and to a wrong input-gain prior, on replayed_grf/fixed
+ABLATIONS = (
+    ("afsmc (all departures)", "afsmc", {}, True),
+    ("paper's law and values", "afsmc_paper", {}, True),
+    ("without the input-gain prior", "afsmc", {"g_prior": None}, True),
+    ("with the paper's adaptation rates", "afsmc", {"eta_f": 0.45, "eta_g": 0.45}, True),
+    ("without the boundary layer", "afsmc", {"boundary_layer": None}, True),
+    ("without the lead", "afsmc", {"lead_s": 0.0}, True),
+    ("without anti-windup", "afsmc", {"freeze_when_saturated": False}, True),
+    ("prior x 0.5", "afsmc", {"g_prior_scale": 0.5}, True),
+    ("prior x 2", "afsmc", {"g_prior_scale": 2.0}, True),
+    ("2 memberships per input", "afsmc", {"memberships": 2}, True),
+    ("4 memberships per input", "afsmc", {"memberships": 4}, True),
+    ("afsmc, no process noise", "afsmc", {}, False),
+    ("paper's law, no process noise", "afsmc_paper", {}, False),
+)
+QUICK_STRIDES = {"fixed": 2, "disturbance": 5, "time_varying": 2, "fatigue": 3}
+"""--quick: disturbance keeps 5 strides, since its second push starts at 3.75 s."""
+
+
+class Progress:
+    """One line per run on stderr, rewritten in place on a terminal."""
+
+    def __init__(self, total_runs: int, stream=sys.stderr) -> None:
+        self.total, self.done, self.stream = total_runs, 0, stream
+        self.tty = stream.isatty()
+        self.label = ""
+        self.start = time.perf_counter()
+
+    def begin(self, label: str) -> None:
+        self.done += 1
+        self.label = label
+        if not self.tty:
+            print(f"[{self.done}/{self.total}] {label} ...", file=self.stream, flush=True)
+
+    def __call__(self, step: int, steps: int) -> None:
+        if self.tty:
+            width = 30
+            fill = int(width * step / max(steps, 1))
+            print(f"\r[{self.done}/{self.total}] {self.label:<40} [{'#' * fill:<{width}}] "
+                  f"{100 * step / max(steps, 1):3.0f}%  {time.perf_counter() - self.start:5.0f}"
+                  " s", end="", file=self.stream, flush=True)
+            if step >= steps:
+                print(file=self.stream, flush=True)
+
+
+def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
+             subject=None, template=None, figures: bool = True, command: str = "",
+             controllers: tuple[str, ...] = CONTROLLERS, ablations: bool = True) -> tuple[int, list[dict]]:
+    """Run everything; returns (exit code: 0 all checks pass, 1 some fail; results)."""
+    out.mkdir(parents=True, exist_ok=True)
+    strides = QUICK_STRIDES if quick else STRIDES
+    specs = [RunSpec(controller=c, plant=p, scenario=s, seed=seed, strides=strides[s])
+             for p in plants for c in controllers for s in SCENARIOS]
+    progress = Progress(len(specs))
+    results, figs = [], []
+    for spec in specs:
+        label = f"{spec.controller} {spec.plant} {spec.scenario}"
+        progress.begin(label)
+        run = execute(spec, subject, template, progress)
+        results.append(run.result)
+        write_json(out / "results.json", results)
+        if not run.trace.completed:
+            print(f"fes-mujoco: {label} stopped at t = {run.trace.stop['t']:.4f} s: "
+                  f"{run.trace.stop['signal']}", file=sys.stderr)
+        if figures and spec.controller == TARGET_CONTROLLER and len(run.trace.t) > 1:
+            name = f"{spec.controller}_{spec.plant}_{spec.scenario}"
+            bw = run.plant.subject.mass_kg * GRAVITY
+            run_figure(run.trace, label, out / f"{name}.png", bw)
+            figs.append(f"{name}.png")
+            if spec.scenario in ("fixed", "fatigue"):
+                stride_average_figure(run.trace, run.plant.template.stride_time,
+                                      f"{label}: mean over strides", out / f"{name}_strides.png")
+                figs.append(f"{name}_strides.png")
+    ablation = []
+    if ablations:
+        ab_strides = strides["fixed"]
+        for label, ctrl, changes, noise in ABLATIONS:
+            changes = dict(changes)
+            memberships = changes.pop("memberships", 3)
+            spec = RunSpec(controller=ctrl, plant="replayed_grf", scenario="fixed", seed=seed,
+                           strides=ab_strides, memberships=memberships, noise=noise,
+                           overrides=tuple(changes.items()))
+            progress.total += 1
+            progress.begin(f"ablation: {label}")
+            run = execute(spec, subject, template, progress)
+            ablation.append({"label": label, **run.result})
+            write_json(out / "ablation.json", ablation)
+    found = checks(results)
+    write_json(out / "checks.json", {"checks": [c.as_dict() for c in found],
+                                     "all_passed": all(c.passed for c in found)})
+    (out / "report.md").write_text(markdown(results, found, plants, figs, command, ablation,
+                                            capacity_notes(subject)))
+    failed = [c for c in found if not c.passed]
+    return (1 if failed else 0), results
+
+
+def capacity_notes(subject) -> list[str]:
+    """What the stimulated muscles can deliver at most, beside the scenario's demands."""
+    from .muscles import muscle_parameters, torque_angle
+    from .scenarios import DISTURBANCE_NM
+    from .subject import default_subject
+
+    subject = subject or default_subject()
+    p = muscle_parameters(subject.mass_kg, subject.height_m, subject.fes_strength)
+    grid = [math.radians(a) for a in range(-30, 121)]
+    peak = {f"{joint} {side}": max(torque_angle(getattr(p, joint).__getattribute__(
+        f"{side}_c"), x) for x in grid) for joint in ("knee", "hip")
+        for side in ("flexor", "extensor")}
+    lines = [f"Peak stimulated torque at u = 1 over -30..120 deg on {subject.name}: "
+             + ", ".join(f"{k} {v:.0f} N·m" for k, v in peak.items()) + "."]
+    for side, sign in (("flexor", "posterior (-)"), ("extensor", "anterior (+)")):
+        if peak[f"hip {side}"] < DISTURBANCE_NM:
+            lines.append(f"The {sign} {DISTURBANCE_NM:.0f} N·m disturbance exceeds the hip "
+                         f"{side}'s peak ({peak[f'hip {side}']:.0f} N·m) before any gait "
+                         "torque: no stimulation in [-1, 1] can reject it.")
+    return lines
+
+
+def write_json(path: Path, doc) -> None:
+    """Write atomically (temp file, then rename); non-finite floats become null."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_finite(doc), indent=1, allow_nan=False))
+    tmp.replace(path)
+
+
+def _finite(x):
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
