@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .control import CONTROLLERS
 from .errors import InputError
 from .gait import gait_from_files, load_template, save_template
-from .control import CONTROLLERS
 from .plants import MUJOCO_PLANTS, PLANTS, PlantConfig, make_plant
 from .scenarios import SCENARIOS
 from .subject import default_subject, load_subject

@@ -66,7 +66,8 @@ class Progress:
 
 def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
              subject=None, template=None, figures: bool = True, command: str = "",
-             controllers: tuple[str, ...] = CONTROLLERS, ablations: bool = True) -> tuple[int, list[dict]]:
+             controllers: tuple[str, ...] = CONTROLLERS, ablations: bool = True,
+             ) -> tuple[int, list[dict]]:
     """Run everything; returns (exit code: 0 all checks pass, 1 some fail; results)."""
     out.mkdir(parents=True, exist_ok=True)
     strides = QUICK_STRIDES if quick else STRIDES

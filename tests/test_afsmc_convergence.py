@@ -11,7 +11,7 @@ from controllers.fuzzy import FuzzyBasis, FuzzyPartition
 
 PART = FuzzyPartition.uniform([-0.3, -2.0, -0.3, -2.0], [0.3, 2.0, 0.3, 2.0], n=2, margin=0.5)
 DT = 1e-4  # control and integration step, s
-ETA = 5.0
+ETA = 200.0
 
 
 def _plant():
@@ -62,14 +62,15 @@ def _run(seconds=3.0):
 def test_tracking_error_converges():
     err, _ = _run()
     t = np.arange(len(err)) * DT
-    # stated bound and time: |e| below 0.5 mrad (0.03 deg) on both joints after 1.5 s
+    # stated bound and time: |e| below 0.1 mrad (0.006 deg) on both joints after 2 s
     assert err[0] > 0.04
-    assert err[t >= 1.5].max() < 5e-4
+    assert err[t >= 2.0].max() < 1e-4
 
 
 def test_lyapunov_function_does_not_increase():
     _, v = _run(1.5)
     rises = np.diff(v)
-    # to integration tolerance: no step raises V by more than 1e-6 of its start value
+    # to integration tolerance: no step raises V by more than 1e-6 of its start value (with
+    # the adaptation's sign flipped, V rises by 3e-3 of it in one step and triples overall)
     assert rises.max() < 1e-6 * v[0], rises.max() / v[0]
     assert v[-1] < v[0]

@@ -1,0 +1,126 @@
+"""`fes-mujoco run` and `validate`: the SPEC 12 contract, determinism, failure handling."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fes_mujoco import cli, runner
+from fes_mujoco.closed_loop import run_closed_loop
+from fes_mujoco.plants import make_plant
+from fes_mujoco.runner import RunSpec, execute
+from fes_mujoco.targets import checks
+from fes_mujoco.validate import validate
+
+METRICS = ("mae_knee_deg", "mae_hip_deg", "sd_knee_deg", "sd_hip_deg", "mae_mean_deg",
+           "max_knee_deg", "max_hip_deg", "atma_pct", "convergence_s")
+
+
+def test_same_seed_bit_identical_run():
+    spec = RunSpec(scenario="time_varying", strides=1, seed=7)
+    a, b = execute(spec), execute(spec)
+    for field in ("q", "u", "act", "torque", "external", "grf"):
+        np.testing.assert_array_equal(getattr(a.trace, field), getattr(b.trace, field))
+    assert a.result["metrics"] == b.result["metrics"]
+    c = execute(RunSpec(scenario="time_varying", strides=1, seed=8))
+    assert not np.array_equal(a.trace.external, c.trace.external)
+
+
+def test_run_writes_the_result_contract(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = cli.main(["run", "--scenario", "fixed", "--plant", "contact", "--strides", "1",
+                     "--json", str(out)])
+    assert code in (0, 1)
+    r = json.loads(out.read_text())
+    for key in ("controller", "plant", "scenario", "seed", "strides", "config", "versions",
+                "metrics", "timing"):
+        assert key in r
+    for key in METRICS + ("grf_rms_diff_z_bw", "grf_corr_z", "grf_peak_z_bw"):
+        assert key in r["metrics"]
+    assert r["timing"]["sim_s"] == pytest.approx(r["strides"] * r["config"]["gait"]["stride_s"],
+                                                 abs=2e-3)
+    assert r["config"]["controller"]["control_dt"] == 0.001
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--plant", "moon"], "invalid choice"),
+    (["run", "--scenario", "earthquake"], "invalid choice"),
+    (["run", "--controller", "pid"], "invalid choice"),
+    (["run", "--strides", "0"], ">= 1"),
+    (["run", "--strides", "-3"], ">= 1"),
+    (["run", "--control-dt", "0.0007"], "not an integer multiple"),
+    (["run", "--physics-dt", "-0.001"], "positive"),
+])
+def test_bad_cli_input_one_clear_error(argv, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        code = cli.main(argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_gains_out_of_range_rejected():
+    with pytest.raises(ValueError, match="k1"):
+        execute(RunSpec(strides=1, overrides=(("k1", -1.0),)))
+
+
+class _Diverging:
+    """A controller whose output turns to NaN at 0.2 s."""
+
+    def __init__(self):
+        self.state = None
+
+    def step(self, t, x, ref):
+        return np.array([math.nan, 0.0]) if t >= 0.2 else np.array([0.1, -0.1])
+
+
+def test_divergence_stops_at_once_and_keeps_the_partial_result(tmp_path, monkeypatch, capsys):
+    class Config:
+        pass
+
+    bad = _Diverging()
+    bad.config = Config()
+    bad.basis = type("B", (), {"partition": type("P", (), {"centres": (), "widths": ()})()})()
+    monkeypatch.setattr(runner, "make_controller", lambda *a, **k: bad)
+    monkeypatch.setattr(runner, "asdict", lambda x: {} if isinstance(x, Config) else
+                        __import__("dataclasses").asdict(x))
+    out = tmp_path / "partial.json"
+    code = cli.main(["run", "--strides", "1", "--json", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "stopped at t = 0.2000 s" in err and "controller output not finite" in err
+    r = json.loads(out.read_text())
+    assert r["completed"] is False and r["stop"]["t"] == pytest.approx(0.2)
+    assert r["timing"]["sim_s"] == pytest.approx(0.201)
+
+
+def test_mujoco_warning_stops_the_loop():
+    plant = make_plant("replayed_grf")
+    plant.data.qvel[:] = 1e12  # MuJoCo flags the bad velocity on the next step
+
+    class Hold:
+        def step(self, t, x, ref):
+            return np.zeros(2)
+
+    trace = run_closed_loop(plant, Hold(), 100)
+    assert trace.stop is not None and len(trace.t) < 100
+    assert "MuJoCo warning" in trace.stop["signal"] or "not finite" in trace.stop["signal"]
+
+
+def test_validate_quick_contract_and_exit_code(tmp_path):
+    code, results = validate(["replayed_grf"], tmp_path, quick=True, ablations=False,
+                             controllers=("afsmc",))
+    files = {p.name for p in tmp_path.iterdir()}
+    assert {"results.json", "checks.json", "report.md", "afsmc_replayed_grf_fixed.png",
+            "afsmc_replayed_grf_fixed_strides.png"} <= files
+    listed = json.loads((tmp_path / "results.json").read_text())
+    assert isinstance(listed, list) and len(listed) == 4
+    found = json.loads((tmp_path / "checks.json").read_text())
+    assert code == (0 if found["all_passed"] else 1)
+    assert [c.as_dict() for c in checks(results)] == found["checks"]
+    report = (tmp_path / "report.md").read_text()
+    assert "| | | paper | 0.90 ± 0.74 | 0.81 ± 0.51 | 0.85 | 4.85 | 2.44 | 14.65 | |" in report
