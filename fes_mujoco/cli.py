@@ -96,7 +96,7 @@ def run_cmd(args) -> int:
     template = _template(args, subject)
     progress = Progress(1)
     progress.begin(f"{spec.controller} {spec.plant} {spec.scenario}")
-    run = execute(spec, subject, template, progress)
+    run = execute(spec, subject, template, progress, rrd=args.rrd)
     if args.json:
         write_json(args.json, run.result)
     m = run.result["metrics"]
@@ -122,7 +122,7 @@ def validate_cmd(args) -> int:
     start = time.perf_counter()
     code, results = validate(plants, args.out, quick=args.quick, seed=args.seed,
                              subject=subject, template=template, figures=not args.no_figures,
-                             command=command)
+                             command=command, recordings=not args.no_rrd)
     print(f"wrote {args.out / 'results.json'} ({len(results)} runs), "
           f"{args.out / 'checks.json'} and {args.out / 'report.md'} in "
           f"{time.perf_counter() - start:.0f} s; "
@@ -163,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--memberships", type=_positive_int, default=3,
                    help="fuzzy memberships per state input")
     r.add_argument("--json", type=Path, help="write the result here")
+    r.add_argument("--rrd", type=Path, help="write the rerun recording here")
     r.set_defaults(func=run_cmd)
     v = sub.add_parser("validate", parents=[common], help="every scenario and controller; "
                        "report, figures, target checks")
@@ -171,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", type=Path, default=Path("logs/validate"))
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--no-figures", action="store_true")
+    v.add_argument("--no-rrd", action="store_true",
+                   help="skip the rerun recordings (OUT/recordings/*.rrd)")
     v.set_defaults(func=validate_cmd)
     f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
     f.add_argument("--out", type=Path, required=True)

@@ -45,6 +45,13 @@ class Trace:
     """(n, 2) the recording's GRF (x, z) at t[i], N."""
     fatigue: np.ndarray
     """(n, 4) muscle fatigue gains over the step after t[i]."""
+    hip: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
+    """(n, 2) hip position in the world (x, z above the floor), m."""
+    cop: np.ndarray = field(default_factory=lambda: np.empty(0))
+    """(n,) centre of pressure x relative to the hip, m (nan in swing)."""
+    contacts: np.ndarray | None = None
+    """(n, 2, 3) heel and toe contact points in the world, m (nan when not touching); None for
+    plants without foot contact."""
     internals: dict[str, np.ndarray] = field(default_factory=dict)
     """Controller internals per step (for AFSMC: s, u_eq, u_c (n, 2); theta norms (n,))."""
     stop: dict | None = None
@@ -79,6 +86,10 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     q, qd, q_ref, u_log, ext, grf, grf_rec = (np.empty((n, 2)) for _ in range(7))
     act, fat = np.empty((n, 4)), np.empty((n, 4))
     torque = np.empty((n, 6))
+    hip = np.empty((n, 2))
+    cop = np.empty(n)
+    footed = hasattr(plant, "foot_contacts")
+    contacts = np.full((n, 2, 3), np.nan) if footed else None
     internals: dict[str, np.ndarray] = {}
     has_warnings = hasattr(plant, "warnings")
     stop = None
@@ -95,7 +106,12 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
         q_ref[i] = ref[0]
         act[i] = plant.muscles.act
         torque[i] = plant.torques
-        grf[i] = plant.foot_grf()
+        force, cop[i], points = plant.foot_state()
+        grf[i] = force
+        hip[i] = plant.hip_world()
+        if footed:
+            for c, pos in enumerate(points[:2]):
+                contacts[i, c] = pos
         k = plant.k
         grf_rec[i] = r.grf_x[k], r.grf_z[k]
         ext[i] = plant.external_torque
@@ -130,5 +146,6 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     if progress is not None:
         progress(m, n)
     return Trace(t[:m], q[:m], qd[:m], q_ref[:m], u_log[:m], act[:m], torque[:m], ext[:m],
-                 grf[:m], grf_rec[:m], fat[:m], {k: v[:m] for k, v in internals.items()},
-                 stop, n)
+                 grf[:m], grf_rec[:m], fat[:m], hip[:m], cop[:m],
+                 None if contacts is None else contacts[:m],
+                 {k: v[:m] for k, v in internals.items()}, stop, n)

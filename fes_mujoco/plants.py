@@ -151,6 +151,17 @@ class Plant:
         k = max(self.k - 1, 0)
         return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
 
+    def foot_state(self):
+        """(GRF (x, z) N, COP x relative to the hip m or nan, contact points [(3,) m]) in one
+        call, as the closed loop logs them."""
+        return self.foot_grf(), self.cop(), ()
+
+    def hip_world(self) -> tuple[float, float]:
+        """Hip position (x forward, z above the floor) in the world, m: the recorded path
+        (plants that move the pelvis themselves override this)."""
+        k = self.k
+        return (self.ref.hip_x[k], self.ref.hip_z[k])
+
     def joint_state(self) -> tuple[float, float, float, float]:
         """(x_K, x_K', x_H, x_H'), rad and rad/s: the paper's state order."""
         return (self.knee_angle(), self.knee_velocity(), self.hip_angle(), self.hip_velocity())
@@ -304,6 +315,9 @@ class ContactPlant(MujocoPlant):
         return (float(d.qpos[self._x] + self._pelvis0[0]),
                 float(d.qpos[self._z] + self._pelvis0[2]))
 
+    def hip_world(self) -> tuple[float, float]:
+        return self.hip_position()
+
     def support_force(self) -> float:
         """Vertical force of the pelvis support at the last substep, N."""
         return float(self.data.ctrl[self._az])
@@ -324,22 +338,23 @@ class ContactPlant(MujocoPlant):
                 out.append((c.pos.copy(), f))
         return out
 
-    def foot_grf(self) -> tuple[float, float]:
-        """Emergent ground reaction force on the foot (x, z), N."""
-        fx = fz = 0.0
-        for _, f in self.foot_contacts():
+    def foot_state(self):
+        contacts = self.foot_contacts()
+        fx = fz = xz = 0.0
+        for p, f in contacts:
             fx += f[0]
             fz += f[2]
-        return (fx, fz)
+            xz += p[0] * f[2]
+        cop = xz / fz - self.hip_position()[0] if fz > 0.0 else math.nan
+        return (fx, fz), cop, [p for p, _ in contacts]
+
+    def foot_grf(self) -> tuple[float, float]:
+        """Emergent ground reaction force on the foot (x, z), N."""
+        return self.foot_state()[0]
 
     def cop(self) -> float:
         """Centre of pressure along x relative to the hip, m (nan without contact)."""
-        contacts = self.foot_contacts()
-        total = sum(f[2] for _, f in contacts)
-        if total <= 0.0:
-            return math.nan
-        x = sum(p[0] * f[2] for p, f in contacts) / total
-        return x - self.hip_position()[0]
+        return self.foot_state()[1]
 
     def _substep(self) -> None:
         m, d, r, k = self.model, self.data, self.ref, self.k

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 from .closed_loop import Trace, run_closed_loop
 from .control import CONTROLLERS, MEMBERSHIPS, make_controller
@@ -60,8 +61,9 @@ class Run:
 
 
 def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplate | None = None,
-            progress=None) -> Run:
-    """Build the plant, scenario and controller, run the closed loop, score it."""
+            progress=None, rrd: Path | None = None) -> Run:
+    """Build the plant, scenario and controller, run the closed loop, score it; with ``rrd``,
+    write the rerun recording there too (also when the run stopped early)."""
     subject = subject or default_subject()
     template = template or load_template()
     config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt)
@@ -95,6 +97,14 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
         "timing": {"sim_s": sim, "wall_s": wall,
                    "realtime_factor": sim / wall if wall > 0 else None},
     }
+    if rrd is not None:
+        from .recording import Recorder
+
+        start = time.perf_counter()
+        Recorder(rrd, spec.scenario, spec.plant, spec.seed, spec.controller).write(
+            trace, plant, result)
+        result["timing"]["logging_s"] = time.perf_counter() - start
+        result["recording"] = str(rrd)
     return Run(spec, result, trace, plant, controller)
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from .control import CONTROLLERS
 from .figures import run_figure, stride_average_figure
 from .plants import GRAVITY
+from .recording import recording_id
 from .report import markdown
 from .runner import RunSpec, execute
 from .scenarios import SCENARIOS, STRIDES
@@ -67,6 +68,7 @@ class Progress:
 def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
              subject=None, template=None, figures: bool = True, command: str = "",
              controllers: tuple[str, ...] = CONTROLLERS, ablations: bool = True,
+             recordings: bool = False,
              ) -> tuple[int, list[dict]]:
     """Run everything; returns (exit code: 0 all checks pass, 1 some fail; results)."""
     out.mkdir(parents=True, exist_ok=True)
@@ -78,7 +80,11 @@ def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
     for spec in specs:
         label = f"{spec.controller} {spec.plant} {spec.scenario}"
         progress.begin(label)
-        run = execute(spec, subject, template, progress)
+        rrd = None
+        if recordings:
+            rrd = out / "recordings" / (recording_id(spec.scenario, spec.plant, spec.seed,
+                                                     spec.controller) + ".rrd")
+        run = execute(spec, subject, template, progress, rrd=rrd)
         results.append(run.result)
         write_json(out / "results.json", results)
         if not run.trace.completed:

@@ -1,0 +1,181 @@
+"""Rerun recordings of a run (SPEC 11): the only module that imports rerun.
+
+Everything is sent after the run from the trace's arrays, in columns (``send_columns``), so
+logging costs one batch per entity, not one call per step. Timelines: ``sim_time`` (duration)
+and ``step`` (control step). Entity tree::
+
+    world/floor, world/leg/{pelvis,thigh,shank,foot}   3D leg (static shapes, poses over time)
+    world/grf/{emergent,recorded}                      GRF arrows at the COP (body weights/m)
+    world/contacts                                     foot-floor contact points
+    joints/{knee,hip}/{reference,actual,error}         degrees
+    muscles/<muscle>/{stimulation,activation,torque,fatigue}
+    torques/{knee,hip}/{passive,net}, torques/disturbance/{knee,hip}   N·m
+    grf/{x,z}/{emergent,recorded}                      N
+    controller/{knee,hip}/{s,u_eq,u_c,u}, controller/theta_{f,g}_norm
+    metrics/<name>, run/config (text)
+
+Recordings of the same scenario on different plants share the application id ``fes_mujoco``
+and the blueprint, so they open side by side.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .closed_loop import Trace
+from .kinematics import body_poses, leg_shapes
+from .muscles import MUSCLES
+
+APPLICATION_ID = "fes_mujoco"
+GRF_ARROW_M_PER_BW = 0.5  # arrow length per body weight in the 3D view
+
+
+def recording_id(scenario: str, plant: str, seed: int, controller: str) -> str:
+    return f"{scenario}-{plant}-{controller}-seed{seed}"
+
+
+def blueprint() -> rrb.Blueprint:
+    """The layout of the paper's figures 2-5: leg, angles, stimulation, torques, GRF."""
+    series = rrb.Vertical(
+        rrb.Horizontal(rrb.TimeSeriesView(name="Knee (deg)", origin="joints/knee"),
+                       rrb.TimeSeriesView(name="Hip (deg)", origin="joints/hip")),
+        rrb.Horizontal(
+            rrb.TimeSeriesView(name="Knee muscles", origin="muscles",
+                               contents=["muscles/knee_flexor/**", "muscles/knee_extensor/**"]),
+            rrb.TimeSeriesView(name="Hip muscles", origin="muscles",
+                               contents=["muscles/hip_flexor/**", "muscles/hip_extensor/**"])),
+        rrb.Horizontal(rrb.TimeSeriesView(name="Torques (N·m)", origin="torques"),
+                       rrb.TimeSeriesView(name="GRF (N)", origin="grf")),
+        rrb.Horizontal(rrb.TimeSeriesView(name="Controller", origin="controller"),
+                       rrb.TextDocumentView(name="Run", origin="run")),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Spatial3DView(name="Leg", origin="world"), series,
+                       column_shares=[1, 2]),
+        rrb.TimePanel(timeline="sim_time"), collapse_panels=False)
+
+
+class Recorder:
+    """Write one run to an .rrd file: ``Recorder(path, ...).write(trace, plant, result)``."""
+
+    def __init__(self, path: Path, scenario: str, plant: str, seed: int, controller: str):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream(APPLICATION_ID,
+                                      recording_id=recording_id(scenario, plant, seed, controller))
+        self.rec.save(str(self.path))
+
+    def _times(self, trace: Trace):
+        return [rr.TimeColumn("sim_time", duration=trace.t),
+                rr.TimeColumn("step", sequence=np.arange(len(trace.t)))]
+
+    def _series(self, path: str, values: np.ndarray, idx) -> None:
+        self.rec.send_columns(path, indexes=idx,
+                              columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+    def write(self, trace: Trace, plant, result: dict) -> Path:
+        """Log the run (trace, the plant's subject, the result object) and flush the file."""
+        rec, idx = self.rec, self._times(trace)
+        rec.send_blueprint(blueprint())
+        rec.log("run/config", rr.TextDocument(
+            "```json\n" + json.dumps({k: result[k] for k in ("controller", "plant", "scenario",
+                                                             "seed", "strides", "config",
+                                                             "versions", "stop")}, indent=1)
+            + "\n```", media_type=rr.MediaType.MARKDOWN), static=True)
+        deg = np.degrees
+        for j, joint in enumerate(("knee", "hip")):
+            self._series(f"joints/{joint}/reference", deg(trace.q_ref[:, j]), idx)
+            self._series(f"joints/{joint}/actual", deg(trace.q[:, j]), idx)
+            self._series(f"joints/{joint}/error", deg(trace.q_ref[:, j] - trace.q[:, j]), idx)
+        u = trace.u
+        stim = np.column_stack([np.clip(u[:, 0], 0, 1), np.clip(-u[:, 0], 0, 1),
+                                np.clip(u[:, 1], 0, 1), np.clip(-u[:, 1], 0, 1)])
+        for m, name in enumerate(MUSCLES):
+            self._series(f"muscles/{name}/stimulation", stim[:, m], idx)
+            self._series(f"muscles/{name}/activation", trace.act[:, m], idx)
+            self._series(f"muscles/{name}/torque", trace.torque[:, m], idx)
+            self._series(f"muscles/{name}/fatigue", trace.fatigue[:, m], idx)
+        tq = trace.torque
+        for j, joint in enumerate(("knee", "hip")):
+            self._series(f"torques/{joint}/passive", tq[:, 4 + j], idx)
+            self._series(f"torques/{joint}/net", tq[:, 2 * j] - tq[:, 2 * j + 1] + tq[:, 4 + j],
+                         idx)
+            self._series(f"torques/disturbance/{joint}", trace.external[:, j], idx)
+        for j, axis in enumerate(("x", "z")):
+            self._series(f"grf/{axis}/emergent", trace.grf[:, j], idx)
+            self._series(f"grf/{axis}/recorded", trace.grf_recorded[:, j], idx)
+        for key in ("s", "u_eq", "u_c"):
+            if key in trace.internals:
+                for j, joint in enumerate(("knee", "hip")):
+                    self._series(f"controller/{joint}/{key}", trace.internals[key][:, j], idx)
+        for j, joint in enumerate(("knee", "hip")):
+            self._series(f"controller/{joint}/u", u[:, j], idx)
+        for key in ("theta_f_norm", "theta_g_norm"):
+            if key in trace.internals:
+                self._series(f"controller/{key}", trace.internals[key][:, 0], idx)
+        for name, value in result.get("metrics", {}).items():
+            if isinstance(value, (int, float)) and math.isfinite(value):
+                rec.log(f"metrics/{name}", rr.Scalars(float(value)), static=True)
+        self._world(trace, plant.subject, idx)
+        rec.flush()  # blocks until everything is on disk
+        rec.disconnect()
+        return self.path
+
+    def _world(self, trace: Trace, subject, idx) -> None:
+        """Floor and leg shapes once (static), body poses, GRF arrows and contacts over time."""
+        rec = self.rec
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        x0, x1 = float(np.nanmin(trace.hip[:, 0])) - 0.6, float(np.nanmax(trace.hip[:, 0])) + 0.6
+        rec.log("world/floor", rr.Boxes3D(centers=[[(x0 + x1) / 2, 0, -0.002]],
+                                          half_sizes=[[(x1 - x0) / 2, 0.25, 0.002]],
+                                          colors=[[150, 150, 150]]), static=True)
+        for k, shape in enumerate(leg_shapes(subject)):
+            path = f"world/leg/{shape.body}/{shape.kind.lower()}_{k}"
+            colour = [int(255 * c) for c in shape.rgba]
+            xyzw = [shape.quat[1], shape.quat[2], shape.quat[3], shape.quat[0]]
+            if shape.kind == "CAPSULE":
+                half, radius = shape.size[1], shape.size[0]
+                rot = _rotate(shape.quat, (0.0, 0.0, -half))
+                start = [shape.pos[j] + rot[j] for j in range(3)]
+                rec.log(path, rr.Capsules3D(lengths=[2 * half], radii=[radius],
+                                            translations=[start], quaternions=[xyzw],
+                                            colors=[colour]), static=True)
+            elif shape.kind == "BOX":
+                rec.log(path, rr.Boxes3D(centers=[shape.pos], half_sizes=[shape.size],
+                                         quaternions=[xyzw], colors=[colour]), static=True)
+            elif shape.kind == "SPHERE":
+                rec.log(path, rr.Ellipsoids3D(centers=[shape.pos], half_sizes=[[shape.size[0]] * 3],
+                                              colors=[colour]), static=True)
+        for body, (pos, quat) in body_poses(subject, trace).items():
+            rec.send_columns(f"world/leg/{body}", indexes=idx, columns=rr.Transform3D.columns(
+                translation=pos, quaternion=quat))
+        bw = subject.mass_kg * 9.81
+        n = len(trace.t)
+        for key, force in (("emergent", trace.grf), ("recorded", trace.grf_recorded)):
+            cop_x = trace.hip[:, 0] + np.nan_to_num(trace.cop, nan=0.0)
+            origins = np.column_stack([cop_x, np.zeros(n), np.zeros(n)])
+            vectors = np.column_stack([force[:, 0], np.zeros(n), force[:, 1]]) / bw \
+                * GRF_ARROW_M_PER_BW
+            rec.send_columns(f"world/grf/{key}", indexes=idx, columns=rr.Arrows3D.columns(
+                origins=origins, vectors=vectors).partition(np.ones(n, dtype=int)))
+        if trace.contacts is not None:
+            pts = trace.contacts.reshape(-1, 3)
+            keep = ~np.isnan(pts[:, 0])
+            counts = (~np.isnan(trace.contacts[:, :, 0])).sum(axis=1)
+            rec.send_columns("world/contacts", indexes=idx, columns=rr.Points3D.columns(
+                positions=pts[keep], radii=np.full(int(keep.sum()), 0.012)).partition(counts))
+
+
+def _rotate(q, v):
+    """Rotate vector v by the unit quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return r @ np.asarray(v)
