@@ -7,7 +7,7 @@ reference = (q_d, q_d', q_d'') per joint. Output u in [-1, 1] per joint, positiv
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -75,13 +75,17 @@ class AfsmcState:
     """What the controller knows between steps, and its last internals (for logging)."""
 
     theta_f: np.ndarray
+    """(2, rules) parameters of f_1, f_2 (eq 13), rad/s²."""
     theta_g: np.ndarray
-    s: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    u_eq: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    u_c: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    u: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    f_hat: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    g_hat: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    """(2, 2, rules) parameters of g_ik (eq 14), rad/s² per unit u."""
+    s: tuple[float, float] = (0.0, 0.0)
+    """Sliding surfaces (knee, hip), rad/s; below, the last step's internals."""
+    u_eq: tuple[float, float] = (0.0, 0.0)
+    u_c: tuple[float, float] = (0.0, 0.0)
+    u: tuple[float, float] = (0.0, 0.0)
+    f_hat: tuple[float, float] = (0.0, 0.0)
+    g_hat: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """Row-major g_11, g_12, g_21, g_22."""
 
 
 class Afsmc:
@@ -102,15 +106,74 @@ class Afsmc:
         theta_g = np.full((m, m, n), c.theta0)
         if c.g_prior is not None:
             theta_g[:] = np.asarray(c.g_prior, dtype=float)[:, :, None]
-        self.state = AfsmcState(theta_f=np.full((m, n), c.theta0), theta_g=theta_g)
-        self._u_prev: np.ndarray | None = None
+        # one (6, rules) block: rows f_1, f_2, g_11, g_12, g_21, g_22; the state holds views
+        self._theta = np.concatenate([np.full((m, n), c.theta0), theta_g.reshape(m * m, n)])
+        self.state = AfsmcState(theta_f=self._theta[:m],
+                                theta_g=self._theta[m:].reshape(m, m, n))
+        self._u_prev = None
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer
         return np.sign(s) if phi is None else np.clip(s / phi, -1.0, 1.0)
 
-    def step(self, t: float, x, ref) -> np.ndarray:
-        """Stimulation u (knee, hip) in [-1, 1]. ref = ((q_d), (q_d'), (q_d''))."""
+    def step(self, t: float, x, ref) -> tuple[float, float]:
+        """Stimulation u (knee, hip) in [-1, 1]. ref = ((q_d), (q_d'), (q_d'')).
+
+        Plain floats for the 2x2 algebra, numpy only for the rule-sized products."""
+        c, st = self.config, self.state
+        xk, xdk, xh, xdh = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        (rk, rh), (rdk, rdh), (rddk, rddh) = ((float(a), float(b)) for a, b in ref)
+        lam = c.lam
+        ek, eh = rk - xk, rh - xh
+        edk, edh = rdk - xdk, rdh - xdh
+        sk, sh = edk + lam * ek, edh + lam * eh  # eq 2
+        vk, vh = rddk + lam * edk, rddh + lam * edh  # eqs 4-5
+        psi = self.basis.fast((xk, xdk, xh, xdh))
+        f1, f2, g11, g12, g21, g22 = (self._theta @ psi).tolist()  # eqs 13-14
+        phi = c.boundary_layer
+        if phi is None:
+            swk = (sk > 0) - (sk < 0)
+            swh = (sh > 0) - (sh < 0)
+        else:
+            swk = min(1.0, max(-1.0, sk / phi))
+            swh = min(1.0, max(-1.0, sh / phi))
+        wk = -f1 + vk + c.k0 * sk + c.k1 * swk
+        wh = -f2 + vh + c.k0 * sh + c.k1 * swh
+        eps0 = c.eps0
+        a11 = eps0 + g11 * g11 + g12 * g12  # eps0 I + G G^T (eq 9)
+        a12 = g11 * g21 + g12 * g22
+        a22 = eps0 + g21 * g21 + g22 * g22
+        det = a11 * a22 - a12 * a12
+        yk = (a22 * wk - a12 * wh) / det
+        yh = (a11 * wh - a12 * wk) / det
+        uek, ueh = g11 * yk + g21 * yh, g12 * yk + g22 * yh  # eq 10
+        u0k, u0h = eps0 * yk, eps0 * yh  # eq 24
+        ss = sk * sk + sh * sh
+        norm_s = math.sqrt(ss)
+        if norm_s > c.s_threshold:
+            gain = (norm_s * (c.ebar_f + c.ebar_g * math.sqrt(uek * uek + ueh * ueh))
+                    + abs(sk * u0k + sh * u0h)) / (c.delta0 * ss)
+            uck, uch = sk * gain, sh * gain  # eq 23 as SPEC 6 writes it
+        else:
+            uck = uch = 0.0
+        rawk, rawh = uek + uck, ueh + uch  # eq 22
+        if c.lead_s > 0.0:
+            pk, ph = (rawk, rawh) if self._u_prev is None else self._u_prev
+            self._u_prev = (rawk, rawh)
+            rate = c.lead_s / c.control_dt
+            rawk, rawh = rawk + rate * (rawk - pk), rawh + rate * (rawh - ph)
+        uk = min(1.0, max(-1.0, rawk))
+        uh = min(1.0, max(-1.0, rawh))
+        if not (c.freeze_when_saturated and (uk != rawk or uh != rawh)):
+            kf, kg = c.control_dt * c.eta_f, c.control_dt * c.eta_g
+            self._theta -= np.outer((kf * sk, kf * sh, kg * sk * uek, kg * sk * ueh,
+                                     kg * sh * uek, kg * sh * ueh), psi)  # eqs 20-21
+        st.s, st.u_eq, st.u_c, st.u = (sk, sh), (uek, ueh), (uck, uch), (uk, uh)
+        st.f_hat, st.g_hat = (f1, f2), (g11, g12, g21, g22)
+        return (uk, uh)
+
+    def reference_step(self, t: float, x, ref) -> np.ndarray:
+        """The law written as the equations read (numpy); ``step`` must equal it (tests)."""
         c, st = self.config, self.state
         x = np.asarray(x, dtype=float)
         q, qd = x[0::2], x[1::2]
@@ -142,5 +205,6 @@ class Afsmc:
             st.theta_f -= c.control_dt * c.eta_f * np.outer(s, psi)
             st.theta_g -= c.control_dt * c.eta_g * (s[:, None, None] * u_eq[None, :, None]
                                                     * psi[None, None, :])
-        st.s, st.u_eq, st.u_c, st.u, st.f_hat, st.g_hat = s, u_eq, u_c, u, f_hat, g_hat
+        st.s, st.u_eq, st.u_c, st.u = tuple(s), tuple(u_eq), tuple(u_c), tuple(u)
+        st.f_hat, st.g_hat = tuple(f_hat), tuple(g_hat.ravel())
         return u

@@ -6,6 +6,7 @@ stays finite and sums to 1 however far the state is from the centres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,12 +50,38 @@ class FuzzyPartition:
 
 
 class FuzzyBasis:
-    """psi(x): the normalised firing strengths of every rule (length n_rules)."""
+    """psi(x): the normalised firing strengths of every rule (length n_rules).
+
+    ``__call__`` is the reference (log domain over all rules); ``fast`` uses that a normalised
+    product over a full grid of rules is the product of each input's normalised memberships,
+    each computed in plain floats with its largest log subtracted. Tests hold them equal.
+    """
 
     def __init__(self, partition: FuzzyPartition) -> None:
         self.partition = partition
         self._c = [np.array(c) for c in partition.centres]
         self._iw2 = [0.5 / np.array(w) ** 2 for w in partition.widths]
+        self._cf = [tuple(float(v) for v in c) for c in partition.centres]
+        self._iwf = [tuple(0.5 / float(w) ** 2 for w in ws) for ws in partition.widths]
+
+    def fast(self, x) -> np.ndarray:
+        factors = []
+        for xj, cj, iwj in zip(x, self._cf, self._iwf, strict=True):
+            logs = [-iw * (xj - c) * (xj - c) for c, iw in zip(cj, iwj, strict=True)]
+            top = max(logs)
+            m = [math.exp(v - top) for v in logs]
+            total = sum(m)
+            factors.append([v / total for v in m])
+        # pairwise products in plain floats, then one outer product (rule order as __call__)
+        left = factors[0]
+        for f in factors[1:len(factors) // 2]:
+            left = [a * b for a in left for b in f]
+        right = factors[len(factors) // 2]
+        for f in factors[len(factors) // 2 + 1:]:
+            right = [a * b for a in right for b in f]
+        if len(factors) == 1:
+            return np.array(left)
+        return np.outer(left, right).ravel()
 
     def __call__(self, x) -> np.ndarray:
         logs = None

@@ -130,6 +130,17 @@ def validate_cmd(args) -> int:
     return code
 
 
+def bench_cmd(args) -> int:
+    from .bench import bench
+    from .validate import write_json
+
+    doc = bench(strides=args.strides, repeats=args.repeats)
+    if args.json:
+        write_json(args.json, doc)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -175,6 +186,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-rrd", action="store_true",
                    help="skip the rerun recordings (OUT/recordings/*.rrd)")
     v.set_defaults(func=validate_cmd)
+    b = sub.add_parser("bench", help="speed: bare physics vs closed loop, logging, controller")
+    b.add_argument("--strides", type=_positive_int, default=5)
+    b.add_argument("--repeats", type=_positive_int, default=3)
+    b.add_argument("--json", type=Path)
+    b.set_defaults(func=bench_cmd)
     f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
     f.add_argument("--out", type=Path, required=True)
     f.set_defaults(func=fit_template_cmd)

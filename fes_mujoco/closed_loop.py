@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -62,90 +62,107 @@ class Trace:
     def completed(self) -> bool:
         return self.stop is None
 
+    def sliced(self, rows: slice) -> Trace:
+        """The same trace at a subset of its steps."""
+        out = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray) and v.ndim and len(v) == len(self.t):
+                v = v[rows]
+            elif isinstance(v, dict):
+                v = {k: a[rows] for k, a in v.items()}
+            out[f.name] = v
+        return Trace(**out)
 
-def _internals(controller) -> dict[str, np.ndarray] | None:
+
+def _internals(controller) -> bool:
+    """Whether the controller exposes AFSMC internals (s, u_eq, u_c, theta) to log."""
     st = getattr(controller, "state", None)
-    if st is None or not hasattr(st, "s"):
-        return None
-    return {"s": st.s, "u_eq": st.u_eq, "u_c": st.u_c,
-            "theta_f_norm": np.array([np.linalg.norm(st.theta_f)]),
-            "theta_g_norm": np.array([np.linalg.norm(st.theta_g)])}
+    return st is not None and hasattr(st, "s") and hasattr(st, "theta_f")
+
+
+def _norms(st) -> tuple[float, float]:
+    f, g = st.theta_f.ravel(), st.theta_g.ravel()
+    return math.sqrt(float(f @ f)), math.sqrt(float(g @ g))
 
 
 def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
                     duration: float | None = None, scenario=None,
                     progress: Callable[[int, int], None] | None = None) -> Trace:
     """Step ``controller.step(t, x, ref)`` and the plant for n_steps control periods (or
-    ``duration`` s) from the plant's current state; ``scenario.apply(plant, i)`` first each step."""
+    ``duration`` s) from the plant's current state; ``scenario.apply(plant, i)`` first each step.
+
+    Rows are gathered as tuples in lists and turned into arrays once at the end (a numpy row
+    write per signal per step costs more than the physics)."""
     if n_steps is None:
         if duration is None:
             raise ValueError("give n_steps or duration")
         n_steps = int(round(duration / plant.config.control_dt))
     n = n_steps
-    t = np.empty(n)
-    q, qd, q_ref, u_log, ext, grf, grf_rec = (np.empty((n, 2)) for _ in range(7))
-    act, fat = np.empty((n, 4)), np.empty((n, 4))
-    torque = np.empty((n, 6))
-    hip = np.empty((n, 2))
-    cop = np.empty(n)
+    rows: list[tuple] = []
+    u_rows: list[tuple] = []
+    point_rows: list = []
+    internal_rows: list[tuple] = []
     footed = hasattr(plant, "foot_contacts")
-    contacts = np.full((n, 2, 3), np.nan) if footed else None
-    internals: dict[str, np.ndarray] = {}
-    has_warnings = hasattr(plant, "warnings")
+    has_internals = _internals(controller)
+    warnings = plant.warnings if hasattr(plant, "warnings") else None
     stop = None
-    r = plant.ref
-    m = 0  # rows filled
+    r, muscles, isfinite = plant.ref, plant.muscles, math.isfinite
     for i in range(n):
         if scenario is not None:
             scenario.apply(plant, i)
         x = plant.joint_state()
         ref = plant.reference_state()
-        t[i] = plant.time
-        q[i] = x[0], x[2]
-        qd[i] = x[1], x[3]
-        q_ref[i] = ref[0]
-        act[i] = plant.muscles.act
-        torque[i] = plant.torques
-        force, cop[i], points = plant.foot_state()
-        grf[i] = force
-        hip[i] = plant.hip_world()
-        if footed:
-            for c, pos in enumerate(points[:2]):
-                contacts[i, c] = pos
         k = plant.k
-        grf_rec[i] = r.grf_x[k], r.grf_z[k]
-        ext[i] = plant.external_torque
-        fat[i] = plant.muscles.params.fatigue
-        m = i + 1
-        if not all(math.isfinite(v) for v in x):
+        force, cop, points = plant.foot_state()
+        rows.append((plant.time, *x, *ref[0], *muscles.act, *plant.torques,
+                     *plant.external_torque, *force, r.grf_x[k], r.grf_z[k],
+                     *muscles.params.fatigue, *plant.hip_world(), cop))
+        if footed:
+            point_rows.append(points)
+        if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
             names = ("knee angle", "knee velocity", "hip angle", "hip velocity")
-            bad = next(nm for nm, v in zip(names, x, strict=True) if not math.isfinite(v))
-            u_log[i] = np.nan
-            stop = {"t": float(t[i]), "signal": f"{bad} not finite"}
+            bad = next(nm for nm, v in zip(names, x, strict=True) if not isfinite(v))
+            u_rows.append((math.nan, math.nan))
+            if has_internals:
+                internal_rows.append((math.nan,) * 8)
+            stop = {"t": float(plant.time), "signal": f"{bad} not finite"}
             break
         u = controller.step(plant.time, x, ref)
-        u_log[i] = u
-        got = _internals(controller)
-        if got is not None:
-            for key, val in got.items():
-                if key not in internals:
-                    internals[key] = np.full((n, *np.shape(val)), np.nan)
-                internals[key][i] = val
-        if not (math.isfinite(u[0]) and math.isfinite(u[1])):
-            stop = {"t": float(t[i]), "signal": "controller output not finite"}
+        u0, u1 = float(u[0]), float(u[1])
+        u_rows.append((u0, u1))
+        if has_internals:
+            st = controller.state
+            internal_rows.append((*st.s, *st.u_eq, *st.u_c, *_norms(st)))
+        if not (isfinite(u0) and isfinite(u1)):
+            stop = {"t": float(plant.time), "signal": "controller output not finite"}
             break
-        plant.step(float(u[0]), float(u[1]))
-        if has_warnings:
-            warned = plant.warnings()
+        plant.step(u0, u1)
+        if warnings is not None:
+            warned = warnings()
             if warned:
                 stop = {"t": float(plant.time), "signal": "MuJoCo warning " + ", ".join(
                     f"{k} x{v}" for k, v in warned.items())}
                 break
-        if progress is not None and m % PROGRESS_EVERY == 0:
-            progress(m, n)
+        if progress is not None and (i + 1) % PROGRESS_EVERY == 0:
+            progress(i + 1, n)
+    m = len(rows)
     if progress is not None:
         progress(m, n)
-    return Trace(t[:m], q[:m], qd[:m], q_ref[:m], u_log[:m], act[:m], torque[:m], ext[:m],
-                 grf[:m], grf_rec[:m], fat[:m], hip[:m], cop[:m],
-                 None if contacts is None else contacts[:m],
-                 {k: v[:m] for k, v in internals.items()}, stop, n)
+    a = np.array(rows, dtype=float).reshape(m, 30)
+    contacts = None
+    if footed:
+        contacts = np.full((m, 2, 3), np.nan)
+        for i, points in enumerate(point_rows):
+            for c, pos in enumerate(points[:2]):
+                contacts[i, c] = pos
+    internals = {}
+    if has_internals:
+        b = np.array(internal_rows, dtype=float).reshape(m, 8)
+        internals = {"s": b[:, 0:2], "u_eq": b[:, 2:4], "u_c": b[:, 4:6],
+                     "theta_f_norm": b[:, 6:7], "theta_g_norm": b[:, 7:8]}
+    q = a[:, [1, 3]]
+    qd = a[:, [2, 4]]
+    return Trace(a[:, 0], q, qd, a[:, 5:7], np.array(u_rows, dtype=float).reshape(m, 2),
+                 a[:, 7:11], a[:, 11:17], a[:, 17:19], a[:, 19:21], a[:, 21:23], a[:, 23:27],
+                 a[:, 27:29], a[:, 29], contacts, internals, stop, n)

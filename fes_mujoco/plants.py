@@ -199,7 +199,7 @@ class MujocoPlant(Plant):
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
         self._point = np.zeros(3)
-
+        self._warning_counts = self.data.warning.number  # a live view of data.warning
     def knee_angle(self) -> float:
         return float(self.data.qpos[self._qk])
 
@@ -214,11 +214,10 @@ class MujocoPlant(Plant):
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far, by name (empty when none)."""
-        out = {}
-        for i, w in enumerate(self.data.warning):
-            if w.number:
-                out[mujoco.mjtWarning(i).name] = int(w.number)
-        return out
+        counts = self._warning_counts
+        if not counts.any():
+            return {}
+        return {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(counts) if n}
 
     def _set_state(self, q, qd) -> None:
         mujoco.mj_resetData(self.model, self.data)

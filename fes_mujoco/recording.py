@@ -34,6 +34,7 @@ from .muscles import MUSCLES
 
 APPLICATION_ID = "fes_mujoco"
 GRF_ARROW_M_PER_BW = 0.5  # arrow length per body weight in the 3D view
+WORLD_EVERY = 5  # the 3D view is logged every 5th control step (200 Hz at 1 ms); series: all
 
 
 def recording_id(scenario: str, plant: str, seed: int, controller: str) -> str:
@@ -71,9 +72,9 @@ class Recorder:
                                       recording_id=recording_id(scenario, plant, seed, controller))
         self.rec.save(str(self.path))
 
-    def _times(self, trace: Trace):
-        return [rr.TimeColumn("sim_time", duration=trace.t),
-                rr.TimeColumn("step", sequence=np.arange(len(trace.t)))]
+    def _times(self, trace: Trace, every: slice = slice(None)):
+        return [rr.TimeColumn("sim_time", duration=trace.t[every]),
+                rr.TimeColumn("step", sequence=np.arange(len(trace.t))[every])]
 
     def _series(self, path: str, values: np.ndarray, idx) -> None:
         self.rec.send_columns(path, indexes=idx,
@@ -122,7 +123,8 @@ class Recorder:
         for name, value in result.get("metrics", {}).items():
             if isinstance(value, (int, float)) and math.isfinite(value):
                 rec.log(f"metrics/{name}", rr.Scalars(float(value)), static=True)
-        self._world(trace, plant.subject, idx)
+        every = slice(None, None, WORLD_EVERY)
+        self._world(trace.sliced(every), plant.subject, self._times(trace, every))
         rec.flush()  # blocks until everything is on disk
         rec.disconnect()
         return self.path

@@ -45,7 +45,7 @@ def test_regularised_inverse_finite_and_correct(g):
 def test_zero_g_gives_zero_equivalent_control():
     ctrl = Afsmc(PART, AfsmcConfig(theta0=0.0))
     u = ctrl.step(0.0, [0.1, 0.0, 0.1, 0.0], ((0.2, 0.2), (0.0, 0.0), (0.0, 0.0)))
-    assert np.all(ctrl.state.u_eq == 0.0) and np.all(np.isfinite(u))
+    assert np.all(np.asarray(ctrl.state.u_eq) == 0.0) and np.all(np.isfinite(u))
 
 
 def test_output_bounded_and_reset_restores():
@@ -72,3 +72,30 @@ def test_split_never_both_each_in_unit_interval():
 def test_gains_out_of_range(field, value):
     with pytest.raises(ValueError, match=field):
         AfsmcConfig(**{field: value})
+
+
+def test_fast_basis_equals_reference():
+    basis = FuzzyBasis(PART)
+    rng = np.random.default_rng(5)
+    # far out (1e4) the reference's all-rule logs reach 1e8 and cancel to about 1e-11
+    for scale, atol in ((0.1, 1e-15), (1.0, 1e-15), (30.0, 1e-15), (1e4, 1e-9)):
+        for _ in range(100):
+            x = rng.normal(0, scale, 4)
+            np.testing.assert_allclose(basis.fast(x), basis(x), rtol=1e-12, atol=atol)
+
+
+@pytest.mark.parametrize("options", [{}, {"boundary_layer": 2.0, "lead_s": 0.05,
+                                          "freeze_when_saturated": True,
+                                          "g_prior": ((400.0, 200.0), (150.0, 100.0)),
+                                          "eta_f": 3e5, "ebar_f": 1.0, "ebar_g": 0.5}])
+def test_fast_step_equals_reference_step(options):
+    fast, ref = Afsmc(PART, AfsmcConfig(**options)), Afsmc(PART, AfsmcConfig(**options))
+    rng = np.random.default_rng(2)
+    for i in range(400):
+        x = rng.normal(0, 0.5, 4)
+        r = rng.normal(0, 0.5, (3, 2))
+        a, b = fast.step(0.001 * i, x, r), ref.reference_step(0.001 * i, x, r)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(fast.state.u_eq, ref.state.u_eq, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(fast.state.theta_f, ref.state.theta_f, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(fast.state.theta_g, ref.state.theta_g, rtol=1e-9, atol=1e-9)
