@@ -130,6 +130,20 @@ def validate_cmd(args) -> int:
     return code
 
 
+def compare_contact_cmd(args) -> int:
+    from .contact_compare import compare_contact
+
+    subject = _subject(args)
+    template = _template(args, subject)
+    code, doc = compare_contact(args.out, strides=args.strides, seed=args.seed,
+                                controller=args.controller, subject=subject, template=template,
+                                figures=not args.no_figures)
+    failed = [c["name"] for c in doc["targets"] if not c["passed"]]
+    print(f"wrote {args.out / 'comparison.json'} and {args.out / 'comparison.md'}; "
+          + ("all contact targets met" if not failed else "targets not met: " + ", ".join(failed)))
+    return code
+
+
 def bench_cmd(args) -> int:
     from .bench import bench
     from .validate import write_json
@@ -186,6 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-rrd", action="store_true",
                    help="skip the rerun recordings (OUT/recordings/*.rrd)")
     v.set_defaults(func=validate_cmd)
+    cc = sub.add_parser("compare-contact", parents=[common],
+                        help="replayed GRF against real foot contact (SPEC 4.4)")
+    cc.add_argument("--out", type=Path, default=Path("logs/compare-contact"))
+    cc.add_argument("--strides", type=_positive_int, default=5)
+    cc.add_argument("--seed", type=int, default=0)
+    cc.add_argument("--controller", default="afsmc", choices=CONTROLLERS)
+    cc.add_argument("--no-figures", action="store_true")
+    cc.set_defaults(func=compare_contact_cmd)
     b = sub.add_parser("bench", help="speed: bare physics vs closed loop, logging, controller")
     b.add_argument("--strides", type=_positive_int, default=5)
     b.add_argument("--repeats", type=_positive_int, default=3)

@@ -50,8 +50,8 @@ class Trace:
     cop: np.ndarray = field(default_factory=lambda: np.empty(0))
     """(n,) centre of pressure x relative to the hip, m (nan in swing)."""
     contacts: np.ndarray | None = None
-    """(n, 2, 3) heel and toe contact points in the world, m (nan when not touching); None for
-    plants without foot contact."""
+    """(n, 2, 4) heel and toe contact point in the world (x, y, z) and penetration depth, m
+    (nan when not touching); None for plants without foot contact."""
     internals: dict[str, np.ndarray] = field(default_factory=dict)
     """Controller internals per step (for AFSMC: s, u_eq, u_c (n, 2); theta norms (n,))."""
     stop: dict | None = None
@@ -152,10 +152,11 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     a = np.array(rows, dtype=float).reshape(m, 30)
     contacts = None
     if footed:
-        contacts = np.full((m, 2, 3), np.nan)
+        contacts = np.full((m, 2, 4), np.nan)
         for i, points in enumerate(point_rows):
-            for c, pos in enumerate(points[:2]):
-                contacts[i, c] = pos
+            for c, point in enumerate(points):
+                if point is not None:
+                    contacts[i, c] = point
     internals = {}
     if has_internals:
         b = np.array(internal_rows, dtype=float).reshape(m, 8)

@@ -107,3 +107,64 @@ def stride_average_figure(trace: Trace, stride_time: float, title: str, path: Pa
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def comparison_figures(runs: dict, stride_time: float, body_weight_n: float, out: Path,
+                       clearance) -> list[str]:
+    """GRF over the stride (emergent vs recorded), stimulation side by side, and the
+    reference's foot clearance with the ankle locked."""
+    from .contact_compare import fold
+
+    x = np.linspace(0, 100, 101)
+    fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for j, axis in enumerate(("anterior-posterior", "vertical")):
+        first = next(iter(runs.values()))
+        rec = fold(first.trace.t, first.trace.grf_recorded[:, j], stride_time) / body_weight_n
+        ax[j].plot(x, rec.mean(axis=0), color="black", lw=2, label="recorded")
+        for name, run in runs.items():
+            if name == "replayed_grf":
+                continue
+            f = fold(run.trace.t, run.trace.grf[:, j], stride_time) / body_weight_n
+            ax[j].plot(x, f.mean(axis=0), label=f"{name} (mean)")
+            ax[j].fill_between(x, f.min(axis=0), f.max(axis=0), alpha=0.15)
+        ax[j].set_ylabel(f"{axis} GRF (BW)")
+        ax[j].legend(fontsize=8)
+    ax[1].set_xlabel("gait cycle (%)")
+    fig.suptitle("Emergent against recorded GRF over the stride (strides after the first)")
+    fig.tight_layout()
+    fig.savefig(out / "grf_over_stride.png", dpi=90)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(len(runs), 2, figsize=(11, 3 * len(runs)), sharex=True, sharey=True,
+                           squeeze=False)
+    for row, (name, run) in enumerate(runs.items()):
+        stim = _stimulation(np.nan_to_num(run.trace.u))
+        for col, joint in enumerate(("knee", "hip")):
+            for i, lab, c in ((2 * col, "flexor", COLOURS["flexor"]),
+                              (2 * col + 1, "extensor", COLOURS["extensor"])):
+                f = fold(run.trace.t, stim[:, i], stride_time)
+                a = fold(run.trace.t, run.trace.act[:, i], stride_time)
+                ax[row, col].plot(x, f.mean(axis=0), color=c, label=f"{lab} stimulation")
+                ax[row, col].plot(x, a.mean(axis=0), color=c, ls="--", label="activation")
+            ax[row, col].set_title(f"{name}: {joint}", fontsize=9)
+            ax[row, col].set_ylim(0, 1)
+        ax[row, 0].legend(fontsize=7)
+    for col in range(2):
+        ax[-1, col].set_xlabel("gait cycle (%)")
+    fig.tight_layout()
+    fig.savefig(out / "stimulation_by_plant.png", dpi=90)
+    plt.close(fig)
+
+    phase, heel, toe = clearance
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(phase, 1000 * heel, label="heel")
+    ax.plot(phase, 1000 * toe, label="toe")
+    ax.axhline(0, color="black", lw=1)
+    ax.set_xlabel("gait cycle (%)")
+    ax.set_ylabel("height above floor (mm)")
+    ax.set_title("Foot on the exact reference with the ankle locked")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "reference_clearance.png", dpi=90)
+    plt.close(fig)
+    return ["grf_over_stride.png", "stimulation_by_plant.png", "reference_clearance.png"]

@@ -152,8 +152,8 @@ class Plant:
         return self.ref.cop_rel[k] if self.grf_applied[1] > 0.0 else math.nan
 
     def foot_state(self):
-        """(GRF (x, z) N, COP x relative to the hip m or nan, contact points [(3,) m]) in one
-        call, as the closed loop logs them."""
+        """(GRF (x, z) N, COP x relative to the hip m or nan, foot points) in one call, as the
+        closed loop logs them; plants with a foot give (heel, toe) points (see ContactPlant)."""
         return self.foot_grf(), self.cop(), ()
 
     def hip_world(self) -> tuple[float, float]:
@@ -289,7 +289,7 @@ class ContactPlant(MujocoPlant):
         self._ax = m.actuator("pelvis_x_drive").id
         self._az = m.actuator("pelvis_z_support").id
         self._pelvis0 = m.body("pelvis").pos.copy()
-        self._foot_geoms = {m.geom("heel").id, m.geom("toe").id}
+        self._foot_index = {m.geom("heel").id: 0, m.geom("toe").id: 1}
         total = float(m.body_subtreemass[m.body("pelvis").id])
         self._mass = total
         self._inertia_x = total + float(m.dof_armature[self._vx])
@@ -307,6 +307,13 @@ class ContactPlant(MujocoPlant):
         d.qpos[self._z] = r.hip_z[0] - self._pelvis0[2]
         d.qvel[self._vx] = r.hip_vx[0]
         d.qvel[self._vz] = r.hip_vz[0]
+        if not self.imposed_z:
+            # start touching, not inside, the floor: the locked ankle can put a recorded
+            # posture's heel or toe below it (SPEC 4.3), and the compliant support may rise
+            mujoco.mj_kinematics(self.model, d)
+            depth = max(self.config.contact.radius - d.geom_xpos[g][2] for g in self._foot_index)
+            if depth > 0.0:
+                d.qpos[self._z] += depth
 
     def hip_position(self) -> tuple[float, float]:
         """Hip (pelvis) position (x, z) in the world, m."""
@@ -322,30 +329,38 @@ class ContactPlant(MujocoPlant):
         return float(self.data.ctrl[self._az])
 
     def foot_contacts(self):
-        """(position (3,), force on the foot in the world (3,)) of each foot-floor contact."""
+        """[(foot geom index: 0 heel, 1 toe; position (3,); force on the foot in the world (3,);
+        signed distance, m, negative = penetration)] of each foot-floor contact."""
         m, d = self.model, self.data
         out = []
         for i in range(d.ncon):
             c = d.contact[i]
-            if c.geom1 in self._foot_geoms or c.geom2 in self._foot_geoms:
-                mujoco.mj_contactForce(m, d, i, self._cf)
-                f = c.frame.reshape(3, 3).T @ self._cf[:3]
-                # mj_contactForce gives the force of geom1 on geom2 along a normal that points
-                # from geom1 to geom2: flip it when the foot is geom1.
-                if c.geom1 in self._foot_geoms:
-                    f = -f
-                out.append((c.pos.copy(), f))
+            g = self._foot_index.get(c.geom1, self._foot_index.get(c.geom2))
+            if g is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._cf)
+            f = c.frame.reshape(3, 3).T @ self._cf[:3]
+            # mj_contactForce gives the force of geom1 on geom2 along a normal that points
+            # from geom1 to geom2: flip it when the foot is geom1.
+            if c.geom1 in self._foot_index:
+                f = -f
+            out.append((g, c.pos.copy(), f, float(c.dist)))
         return out
 
     def foot_state(self):
+        """(GRF, COP, per foot point (heel, toe): (x, y, z, penetration m) or None)."""
         contacts = self.foot_contacts()
         fx = fz = xz = 0.0
-        for p, f in contacts:
+        points = [None, None]
+        for g, p, f, dist in contacts:
             fx += f[0]
             fz += f[2]
             xz += p[0] * f[2]
+            depth = max(0.0, -dist)
+            if points[g] is None or depth > points[g][3]:
+                points[g] = (p[0], p[1], p[2], depth)
         cop = xz / fz - self.hip_position()[0] if fz > 0.0 else math.nan
-        return (fx, fz), cop, [p for p, _ in contacts]
+        return (fx, fz), cop, points
 
     def foot_grf(self) -> tuple[float, float]:
         """Emergent ground reaction force on the foot (x, z), N."""

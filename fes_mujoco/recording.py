@@ -167,7 +167,7 @@ class Recorder:
             rec.send_columns(f"world/grf/{key}", indexes=idx, columns=rr.Arrows3D.columns(
                 origins=origins, vectors=vectors).partition(np.ones(n, dtype=int)))
         if trace.contacts is not None:
-            pts = trace.contacts.reshape(-1, 3)
+            pts = trace.contacts[:, :, :3].reshape(-1, 3)
             keep = ~np.isnan(pts[:, 0])
             counts = (~np.isnan(trace.contacts[:, :, 0])).sum(axis=1)
             rec.send_columns("world/contacts", indexes=idx, columns=rr.Points3D.columns(

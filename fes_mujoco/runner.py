@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .closed_loop import Trace, run_closed_loop
 from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
+from .model import ContactConfig
 from .plants import GRAVITY, MUJOCO_PLANTS, PLANTS, Plant, PlantConfig, make_plant
 from .results import grf_metrics, tracking_metrics, versions
 from .scenarios import SCENARIOS, make_scenario
@@ -33,6 +34,8 @@ class RunSpec:
     """Process noise (SPEC 8); off only for ablations."""
     overrides: tuple[tuple[str, object], ...] = ()
     """Controller configuration changes, (field, value) pairs (ablations, sensitivity)."""
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    """Foot-floor contact parameters (plants with a foot)."""
 
     def __post_init__(self) -> None:
         for value, names, what in ((self.controller, CONTROLLERS, "controller"),
@@ -66,7 +69,8 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     write the rerun recording there too (also when the run stopped early)."""
     subject = subject or default_subject()
     template = template or load_template()
-    config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt)
+    config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt,
+                         contact=spec.contact)
     plant = make_plant(spec.plant, subject, template, config)
     scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides, spec.noise)
     controller = make_controller(spec.controller, plant, spec.memberships,

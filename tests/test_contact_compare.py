@@ -1,0 +1,104 @@
+"""SPEC 4.3-4.4: the compliant support law, warning-free foot plants, GRF comparison metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fes_mujoco.closed_loop import Trace
+from fes_mujoco.contact_compare import gait_events, grf_comparison, slip_per_stance
+from fes_mujoco.plants import GRAVITY, make_plant
+from fes_mujoco.runner import RunSpec, execute
+
+
+def test_support_force_law_by_hand():
+    plant = make_plant("contact")
+    d = plant.data
+    plant.advance(300)  # somewhere in stance, off the exact path
+    d.qpos[plant._z] += 0.01  # 1 cm above where it was
+    d.qvel[plant._vz] -= 0.05
+    k = plant.k
+    z, vz = plant.hip_position()[1], float(d.qvel[plant._vz])
+    r = plant.ref
+    mass = float(plant.model.body_subtreemass[plant.model.body("pelvis").id])
+    w = 2 * math.pi * plant.config.support_frequency_hz
+    expected = (mass * (GRAVITY + r.hip_az[k]) - r.grf_z[k] + mass * w * w * (r.hip_z[k] - z)
+                + 2 * plant.config.support_damping_ratio * mass * w * (r.hip_vz[k] - vz))
+    plant.advance(1)
+    assert plant.support_force() == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("plant", ["contact", "contact_imposed"])
+def test_foot_plants_run_a_stride_warning_free(plant):
+    run = execute(RunSpec(plant=plant, strides=1))
+    assert run.trace.completed and run.plant.warnings() == {}
+    assert np.nanmax(run.trace.grf[:, 1]) > 0  # the foot did meet the floor
+
+
+def test_compliant_start_does_not_penetrate():
+    plant = make_plant("contact")
+    heel = plant.model.geom("heel").id
+    toe = plant.model.geom("toe").id
+    low = min(plant.data.geom_xpos[heel][2], plant.data.geom_xpos[toe][2])
+    assert low >= plant.config.contact.radius - 1e-9
+
+
+def _synthetic(shift_pct=3.0, scale=1.1, slip_m=0.02, depth_m=0.003):
+    """Two strides of 1 s; recorded stance 0-60 %; emergent shifted, scaled, slipping."""
+    bw = 700.0
+    t = np.arange(0, 2.0, 0.001)
+    phase = (t % 1.0) * 100
+
+    def half_sine(p):
+        return np.where(p < 60, bw * np.sin(math.pi * np.clip(p, 0, 60) / 60), 0.0)
+
+    rec = half_sine(phase)
+    emer = scale * half_sine((phase - shift_pct) % 100)
+    n = len(t)
+    grf = np.column_stack([np.zeros(n), emer])
+    grf_rec = np.column_stack([np.zeros(n), rec])
+    contacts = np.full((n, 2, 4), np.nan)
+    on = emer > 0
+    stance_phase = ((phase - shift_pct) % 100) / 60
+    contacts[on, 0, 0] = slip_m * stance_phase[on]
+    contacts[on, 0, 3] = depth_m
+    z2 = np.zeros((n, 2))
+    trace = Trace(t, z2, z2, z2, z2, np.zeros((n, 4)), np.zeros((n, 6)), z2, grf, grf_rec,
+                  np.ones((n, 4)), z2, np.full(n, np.nan), contacts)
+    return trace, bw, rec, emer
+
+
+def test_grf_metrics_on_a_synthetic_case_with_known_answers():
+    trace, bw, rec, emer = _synthetic()
+    m = grf_comparison(trace, bw, 1.0, 60.0)
+    assert m["heel_strike_pct_error"] == pytest.approx(3.0, abs=0.15)
+    assert m["toe_off_pct_error"] == pytest.approx(3.0, abs=0.15)
+    # the 2 % BW threshold is crossed 60/pi asin(0.02) = 0.38 % before the end of stance
+    assert m["recorded_toe_off_pct"] == pytest.approx(60.0 - 60 / math.pi * math.asin(0.02),
+                                                      abs=0.051)
+    assert m["grf_peak_z_bw"] == pytest.approx(1.1, abs=1e-3)
+    expected_rms = np.sqrt(np.mean((emer - rec) ** 2)) / bw
+    assert m["grf_rms_diff_z_bw"] == pytest.approx(expected_rms, rel=1e-12)
+    assert m["grf_corr_z"] == pytest.approx(np.corrcoef(emer, rec)[0, 1], rel=1e-12)
+    assert m["penetration_max_mm"] == pytest.approx(3.0)
+    assert m["slip_max_cm"] == pytest.approx(2.0, abs=0.01)
+
+
+def test_identical_grf_gives_perfect_agreement():
+    trace, bw, _, _ = _synthetic(shift_pct=0.0, scale=1.0, slip_m=0.0)
+    m = grf_comparison(trace, bw, 1.0, 60.0)
+    assert m["grf_rms_diff_z_bw"] == 0.0 and m["grf_corr_z"] == pytest.approx(1.0)
+    assert m["heel_strike_pct_error"] == pytest.approx(0.0, abs=0.11)
+    assert m["slip_max_cm"] == 0.0
+
+
+def test_gait_events_and_slip_by_hand():
+    t = np.arange(0, 1.0, 0.1)
+    fz = np.array([0, 50, 50, 50, 0, 0, 50, 50, 0, 0], float)
+    hs, to = gait_events(t, fz, 1.0, 10.0)
+    assert hs == pytest.approx([10.0, 60.0]) and to == pytest.approx([40.0, 80.0])
+    c = np.full((6, 2, 4), np.nan)
+    c[1:4, 1, 0] = [0.0, 0.004, 0.01]
+    assert slip_per_stance(c) == pytest.approx([0.01])
