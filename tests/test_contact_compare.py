@@ -77,7 +77,7 @@ def test_grf_metrics_on_a_synthetic_case_with_known_answers():
     assert m["toe_off_pct_error"] == pytest.approx(3.0, abs=0.15)
     # the 2 % BW threshold is crossed 60/pi asin(0.02) = 0.38 % before the end of stance
     assert m["recorded_toe_off_pct"] == pytest.approx(60.0 - 60 / math.pi * math.asin(0.02),
-                                                      abs=0.051)
+                                                      abs=0.1)  # one 1 ms sample
     assert m["grf_peak_z_bw"] == pytest.approx(1.1, abs=1e-3)
     expected_rms = np.sqrt(np.mean((emer - rec) ** 2)) / bw
     assert m["grf_rms_diff_z_bw"] == pytest.approx(expected_rms, rel=1e-12)
