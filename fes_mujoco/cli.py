@@ -21,6 +21,7 @@ import numpy as np
 from .control import CONTROLLERS
 from .errors import InputError
 from .gait import gait_from_files, load_template, save_template
+from .optimal_setup import OPTIMAL
 from .plants import MUJOCO_PLANTS, PLANTS, PlantConfig, make_plant
 from .scenarios import SCENARIOS
 from .subject import default_subject, load_subject
@@ -96,7 +97,7 @@ def run_cmd(args) -> int:
     template = _template(args, subject)
     progress = Progress(1)
     progress.begin(f"{spec.controller} {spec.plant} {spec.scenario}")
-    run = execute(spec, subject, template, progress, rrd=args.rrd)
+    run = execute(spec, subject, template, progress, rrd=args.rrd, resolve=args.resolve)
     if args.json:
         write_json(args.json, run.result)
     m = run.result["metrics"]
@@ -122,7 +123,8 @@ def validate_cmd(args) -> int:
     start = time.perf_counter()
     code, results = validate(plants, args.out, quick=args.quick, seed=args.seed,
                              subject=subject, template=template, figures=not args.no_figures,
-                             command=command, recordings=not args.no_rrd)
+                             command=command, recordings=not args.no_rrd,
+                             resolve=args.resolve)
     print(f"wrote {args.out / 'results.json'} ({len(results)} runs), "
           f"{args.out / 'checks.json'} and {args.out / 'report.md'} in "
           f"{time.perf_counter() - start:.0f} s; "
@@ -180,7 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", parents=[common], help="one controller x plant x scenario run")
     r.add_argument("--scenario", default="fixed", choices=SCENARIOS)
     r.add_argument("--plant", default="replayed_grf", choices=MUJOCO_PLANTS + ("analytic",))
-    r.add_argument("--controller", default="afsmc", choices=CONTROLLERS)
+    r.add_argument("--controller", default="afsmc", choices=CONTROLLERS + tuple(OPTIMAL))
+    r.add_argument("--resolve", action="store_true",
+                   help="optimal controllers: solve again even when a cached solution exists")
     r.add_argument("--strides", type=_positive_int, help="default: the scenario's (SPEC 8)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--physics-dt", type=float, default=0.0005, help="s")
@@ -197,6 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", type=Path, default=Path("logs/validate"))
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--no-figures", action="store_true")
+    v.add_argument("--resolve", action="store_true",
+                   help="solve the optimal-control baselines again instead of using the cache")
     v.add_argument("--no-rrd", action="store_true",
                    help="skip the rerun recordings (OUT/recordings/*.rrd)")
     v.set_defaults(func=validate_cmd)

@@ -99,6 +99,24 @@ def markdown(results: list[dict], found: list[Check], plants: list[str], figures
         out += table1(results, plant)
     out += ["## Checks", ""] + check_lines(found) + ["", "## Diagnostics (the ATMA question)",
                                                      ""] + diagnostics(results)
+    solved = {}
+    for r in results:
+        info = (r["config"].get("controller") or {}).get("open_loop")
+        if info:
+            solved.setdefault((r["controller"], info["file"]), (r, info))
+    if solved:
+        out += ["## Optimal control (SPEC 7)", "",
+                "Multiple shooting (CasADi, IPOPT), stimulation held over 10 ms intervals, RK4, "
+                "on the replayed-GRF model with known parameters and no noise; solved once per "
+                "horizon and cached, then played open loop.", "",
+                "| controller | horizon (s) | variables | constraints | iterations | status | "
+                "solve (s) | cached | largest defect |", "|---|---|---|---|---|---|---|---|---|"]
+        for (ctrl, _), (r, info) in sorted(solved.items()):
+            out.append(f"| {ctrl} | {r['timing']['sim_s']:.2f} | {info['variables']} | "
+                       f"{info['constraints']} | {info['iterations']} | {info['status']} | "
+                       f"{info['solve_s']:.1f} | {'yes' if info['cached'] else 'no'} | "
+                       f"{info['defect']:.1e} |")
+        out.append("")
     if notes:
         out += ["## Muscle capacity", ""] + notes + [""]
     if ablation:

@@ -10,12 +10,14 @@ from .closed_loop import Trace, run_closed_loop
 from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
 from .model import ContactConfig
+from .optimal_setup import OPTIMAL, make_optimal
 from .plants import GRAVITY, MUJOCO_PLANTS, PLANTS, Plant, PlantConfig, make_plant
 from .results import grf_metrics, tracking_metrics, versions
 from .scenarios import SCENARIOS, make_scenario
 from .subject import Subject, default_subject
 
 FOOTED_PLANTS = ("contact", "contact_imposed")
+ALL_CONTROLLERS = CONTROLLERS + tuple(OPTIMAL)
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,7 @@ class RunSpec:
     """Foot-floor contact parameters (plants with a foot)."""
 
     def __post_init__(self) -> None:
-        for value, names, what in ((self.controller, CONTROLLERS, "controller"),
+        for value, names, what in ((self.controller, ALL_CONTROLLERS, "controller"),
                                    (self.plant, PLANTS, "plant"),
                                    (self.scenario, SCENARIOS, "scenario")):
             if value not in names:
@@ -64,7 +66,7 @@ class Run:
 
 
 def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplate | None = None,
-            progress=None, rrd: Path | None = None) -> Run:
+            progress=None, rrd: Path | None = None, resolve: bool = False) -> Run:
     """Build the plant, scenario and controller, run the closed loop, score it; with ``rrd``,
     write the rerun recording there too (also when the run stopped early)."""
     subject = subject or default_subject()
@@ -73,8 +75,17 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
                          contact=spec.contact)
     plant = make_plant(spec.plant, subject, template, config)
     scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides, spec.noise)
-    controller = make_controller(spec.controller, plant, spec.memberships,
-                                 **dict(spec.overrides))
+    optimal = None
+    if spec.controller in OPTIMAL:
+        controller, optimal = make_optimal(spec.controller, plant, n * config.control_dt,
+                                           resolve=resolve)
+        controller_config, partition = {"open_loop": optimal}, None
+    else:
+        controller = make_controller(spec.controller, plant, spec.memberships,
+                                     **dict(spec.overrides))
+        controller_config = _jsonable(asdict(controller.config))
+        partition = {"centres": controller.basis.partition.centres,
+                     "widths": controller.basis.partition.widths}
     start = time.perf_counter()
     trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress)
     wall = time.perf_counter() - start
@@ -89,9 +100,8 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
         "seed": spec.seed, "strides": strides,
         "completed": trace.completed, "stop": trace.stop,
         "config": {"run": asdict(spec), "plant": _plant_config(config),
-                   "controller": _jsonable(asdict(controller.config)),
-                   "fuzzy_partition": {"centres": controller.basis.partition.centres,
-                                       "widths": controller.basis.partition.widths},
+                   "controller": controller_config,
+                   "fuzzy_partition": partition,
                    "subject": subject.resolved(),
                    "gait": {"stride_s": template.stride_time,
                             "source": template.provenance.get("source", "?"),

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .control import CONTROLLERS
 from .figures import run_figure, stride_average_figure
+from .optimal_setup import OPTIMAL
 from .plants import GRAVITY
 from .recording import recording_id
 from .report import markdown
@@ -35,6 +36,7 @@ ABLATIONS = (
     ("afsmc, no process noise", "afsmc", {}, False),
     ("paper's law, no process noise", "afsmc_paper", {}, False),
 )
+OPTIMAL_SCENARIOS = ("fixed", "time_varying")  # the paper's optimal-control rows
 QUICK_STRIDES = {"fixed": 2, "disturbance": 5, "time_varying": 2, "fatigue": 3}
 """--quick: disturbance keeps 5 strides, since its second push starts at 3.75 s."""
 
@@ -67,14 +69,16 @@ class Progress:
 
 def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
              subject=None, template=None, figures: bool = True, command: str = "",
-             controllers: tuple[str, ...] = CONTROLLERS, ablations: bool = True,
-             recordings: bool = False,
+             controllers: tuple[str, ...] = CONTROLLERS + tuple(OPTIMAL),
+             ablations: bool = True,
+             recordings: bool = False, resolve: bool = False,
              ) -> tuple[int, list[dict]]:
     """Run everything; returns (exit code: 0 all checks pass, 1 some fail; results)."""
     out.mkdir(parents=True, exist_ok=True)
     strides = QUICK_STRIDES if quick else STRIDES
     specs = [RunSpec(controller=c, plant=p, scenario=s, seed=seed, strides=strides[s])
-             for p in plants for c in controllers for s in SCENARIOS]
+             for p in plants for c in controllers for s in SCENARIOS
+             if c not in OPTIMAL or s in OPTIMAL_SCENARIOS]
     progress = Progress(len(specs))
     results, figs = [], []
     for spec in specs:
@@ -84,7 +88,7 @@ def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
         if recordings:
             rrd = out / "recordings" / (recording_id(spec.scenario, spec.plant, spec.seed,
                                                      spec.controller) + ".rrd")
-        run = execute(spec, subject, template, progress, rrd=rrd)
+        run = execute(spec, subject, template, progress, rrd=rrd, resolve=resolve)
         results.append(run.result)
         write_json(out / "results.json", results)
         if not run.trace.completed:

@@ -1,0 +1,86 @@
+"""SPEC 7: the optimal-control baseline (CasADi + IPOPT) on short horizons."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.optimal import dynamics, solve
+from fes_mujoco import analytic
+from fes_mujoco.closed_loop import run_closed_loop
+from fes_mujoco.muscles import activation_rate, joint_torques
+from fes_mujoco.optimal_setup import leg_model, ocp_inputs, solve_cached
+from fes_mujoco.plants import make_plant
+
+HORIZON = 0.4  # s
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return make_plant("replayed_grf")
+
+
+@pytest.fixture(scope="module")
+def solutions(plant):
+    model, inputs = leg_model(plant), ocp_inputs(plant, HORIZON)
+    return inputs, solve(model, inputs, 0.0), solve(model, inputs, 0.01)
+
+
+def test_casadi_dynamics_equal_the_plant_model(plant):
+    f = dynamics(leg_model(plant))
+    rng = np.random.default_rng(0)
+    g, p = plant.geometry, plant.muscles.params
+    for _ in range(50):
+        q, qd = rng.uniform(-0.5, 1.2, 2), rng.uniform(-5, 5, 2)
+        act, stim = rng.uniform(0, 1, 4), rng.uniform(0, 1, 4)
+        hip_acc, force = rng.normal(0, 3, 2), rng.normal(0, 300, 2)
+        point = (rng.normal(0, 0.2), -0.9)
+        tau = joint_torques(p, tuple(act), tuple(q), tuple(qd))
+        qdd = analytic.accelerations(g, q, qd, tau, hip_acc, force, point)
+        got = np.asarray(f(np.r_[q, qd, act], stim, np.r_[hip_acc, force, point])).ravel()
+        np.testing.assert_allclose(got[2:4], qdd, rtol=1e-9, atol=1e-9)
+        rates = [activation_rate(s, a, p.tau_act, p.tau_deact) for s, a in zip(stim, act,
+                                                                                strict=True)]
+        # the optimiser blends the rise/fall switch over 1e-3: exact away from u = a
+        away = np.abs(stim - act) > 0.02
+        np.testing.assert_allclose(got[4:][away], np.array(rates)[away], rtol=1e-9)
+
+
+def test_solution_satisfies_dynamics_and_tracks(solutions):
+    inputs, sol, _ = solutions
+    assert sol.status == "solved"
+    # continuity of the shooting intervals with the played (exact-split) command
+    assert sol.defect < 1e-4
+    err = np.degrees(np.abs(sol.x[1:, :2] - inputs.q_ref[1:]))
+    assert err.mean() < 0.01 and err.max() < 0.1  # degrees, on the model it was solved for
+    assert np.all(np.abs(sol.u) <= 1 + 1e-9)
+
+
+def test_larger_lambda_trades_tracking_for_activation(solutions):
+    _, lam0, lam1 = solutions
+    assert lam1.status == "solved"
+    assert lam1.activation_cost < 0.9 * lam0.activation_cost
+    assert lam1.tracking_cost > 10 * lam0.tracking_cost
+
+
+def test_open_loop_playback_reproduces_the_optimiser(plant, solutions, tmp_path, monkeypatch):
+    from controllers.optimal import OpenLoop
+
+    inputs, sol, _ = solutions
+    oracle = make_plant("analytic")
+    trace = run_closed_loop(oracle, OpenLoop(sol.u, inputs.dt), duration=HORIZON)
+    nodes = np.arange(0, len(trace.t), int(round(inputs.dt / oracle.config.control_dt)))
+    diff = np.degrees(np.abs(trace.q[nodes] - sol.x[: len(nodes), :2]))
+    # the optimiser steps the model as the plant does: what is left is the solver tolerance and
+    # the relaxed complementarity (about 2e-4 deg over 0.4 s here)
+    assert diff.max() < 0.01, diff.max()
+
+
+def test_solutions_are_cached(plant, tmp_path, monkeypatch):
+    monkeypatch.setenv("FES_MUJOCO_CACHE", str(tmp_path))
+    a, cached_a, path = solve_cached(plant, 0.1, 0.0)
+    b, cached_b, _ = solve_cached(plant, 0.1, 0.0)
+    assert (cached_a, cached_b) == (False, True) and path.exists()
+    np.testing.assert_array_equal(a.u, b.u)
+    _, cached_c, _ = solve_cached(plant, 0.1, 0.0, resolve=True)
+    assert cached_c is False
