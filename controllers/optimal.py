@@ -201,7 +201,11 @@ def _smooth_split(ca, u):
     return ca.vertcat(pos(u[0, :]), pos(-u[0, :]), pos(u[1, :]), pos(-u[1, :]))
 
 
-def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_guess):
+def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_guess,
+           signs=None):
+    """One NLP. exact False: smooth relaxation; exact True: four stimulations with relaxed
+    complementarity; ``signs`` (n, 2) of +-1: one signed command per joint whose sign is fixed
+    per interval, so the plants' split is linear and exact."""
     import casadi as ca
 
     n = len(inputs.hip_acc)
@@ -209,7 +213,14 @@ def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_g
     step = interval_map(model, inputs.dt, inputs.physics_dt, smooth=not exact).map(n, "serial")
     opti = ca.Opti()
     xs = opti.variable(8, n + 1)
-    if exact:
+    if signs is not None:
+        us = opti.variable(2, n)
+        pos = ca.DM((signs > 0).T.astype(float))  # (2, n)
+        opti.subject_to(opti.bounded(-(1 - pos), us, pos))
+        stim = ca.vertcat(pos[0, :] * us[0, :], -(1 - pos[0, :]) * us[0, :],
+                          pos[1, :] * us[1, :], -(1 - pos[1, :]) * us[1, :])
+        decision = us
+    elif exact:
         ss = opti.variable(4, n)  # knee flexor, knee extensor, hip flexor, hip extensor
         opti.subject_to(opti.bounded(0, ss, 1))
         # the plants stimulate one muscle of a pair at a time: complementarity, relaxed
@@ -227,8 +238,8 @@ def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_g
     opti.minimize(tracking + lambda_oc * effort)
     opti.set_initial(xs, x_guess.T)
     if s_guess is not None:
-        guess = s_guess if exact else np.column_stack([s_guess[:, 0] - s_guess[:, 1],
-                                                       s_guess[:, 2] - s_guess[:, 3]])
+        guess = s_guess if exact and signs is None else np.column_stack(
+            [s_guess[:, 0] - s_guess[:, 1], s_guess[:, 2] - s_guess[:, 3]])
         opti.set_initial(decision, guess.T)
     opti.solver("ipopt", {"print_time": False},
                 {"tol": tol, "max_iter": max_iter, "print_level": 5 if verbose else 0,
@@ -248,9 +259,11 @@ def solve(model: LegModel, inputs: OcpInputs, lambda_oc: float, tol: float = 1e-
           max_iter: int = 1500, verbose: bool = False) -> OcpSolution:
     """The stimulation minimising tracking error plus lambda_oc times activation.
 
-    Two stages: a smooth relaxation (one signed command per joint through a smooth split, the
-    activation switch blended) started on the reference, then the exact problem (four
-    stimulations, complementarity, the exact activation switch) started from its answer."""
+    Three stages, each started from the last: a smooth relaxation (one signed command per joint
+    through a smooth split, the activation switch blended) from the reference; the exact model
+    with four stimulations under a relaxed complementarity; and the exact model with one
+    command per joint whose sign per interval is the second stage's, so no relaxation is left
+    and the played command is the optimiser's own."""
     n = len(inputs.hip_acc)
     start = time.perf_counter()
     guess = np.zeros((n + 1, 8))
@@ -258,9 +271,11 @@ def solve(model: LegModel, inputs: OcpInputs, lambda_oc: float, tol: float = 1e-
     guess[:, 2:4] = np.gradient(inputs.q_ref, inputs.dt, axis=0)
     guess[:, 4:8] = 0.1
     first = _stage(model, inputs, lambda_oc, False, tol, max_iter, verbose, guess, None)
-    iterations = first[5]
+    second = _stage(model, inputs, lambda_oc, True, tol, max_iter, verbose, first[0], first[1])
+    signs = np.where(second[1][:, [0, 2]] >= second[1][:, [1, 3]], 1.0, -1.0)
     x_opt, s_opt, tracking, effort, status, it, nx, ng, step, params = _stage(
-        model, inputs, lambda_oc, True, tol, max_iter, verbose, first[0], first[1])
+        model, inputs, lambda_oc, True, tol, max_iter, verbose, second[0], second[1], signs)
+    iterations = first[5] + second[5]
     u_opt = np.column_stack([s_opt[:, 0] - s_opt[:, 1], s_opt[:, 2] - s_opt[:, 3]])
     check = np.asarray(step(x_opt[:-1].T, _split(u_opt).T, params.T)).T
     defect = float(np.max(np.abs(check - x_opt[1:])))

@@ -50,7 +50,7 @@ def test_solution_satisfies_dynamics_and_tracks(solutions):
     inputs, sol, _ = solutions
     assert sol.status == "solved"
     # continuity of the shooting intervals with the played (exact-split) command
-    assert sol.defect < 1e-4
+    assert sol.defect < 1e-6
     err = np.degrees(np.abs(sol.x[1:, :2] - inputs.q_ref[1:]))
     assert err.mean() < 0.01 and err.max() < 0.1  # degrees, on the model it was solved for
     assert np.all(np.abs(sol.u) <= 1 + 1e-9)
@@ -71,9 +71,9 @@ def test_open_loop_playback_reproduces_the_optimiser(plant, solutions, tmp_path,
     trace = run_closed_loop(oracle, OpenLoop(sol.u, inputs.dt), duration=HORIZON)
     nodes = np.arange(0, len(trace.t), int(round(inputs.dt / oracle.config.control_dt)))
     diff = np.degrees(np.abs(trace.q[nodes] - sol.x[: len(nodes), :2]))
-    # the optimiser steps the model as the plant does: what is left is the solver tolerance and
-    # the relaxed complementarity (about 2e-4 deg over 0.4 s here)
-    assert diff.max() < 0.01, diff.max()
+    # the optimiser steps the model as the plant does, with the command the plant gets: what
+    # is left is the solver's tolerance (about 1e-8 deg here)
+    assert diff.max() < 1e-5, diff.max()
 
 
 def test_solutions_are_cached(plant, tmp_path, monkeypatch):
