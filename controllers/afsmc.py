@@ -44,9 +44,10 @@ class AfsmcConfig:
     """Initial G_hat (rad/s² per unit u, row = joint accelerated, column = joint stimulated)
     for every rule; None = theta0 everywhere (the paper)."""
     lead_s: float = 0.0
-    """Activation-lag compensation: u + lead_s du/dt before clipping, s; 0 = the paper."""
+    """Activation-lag compensation: u + lead_s du/dt on the clipped command, clipped again, s;
+    0 = the paper."""
     freeze_when_saturated: bool = False
-    """Hold the adaptation on control steps where u had to be clipped (anti-windup)."""
+    """Hold the adaptation on control steps where the law's u had to be clipped (anti-windup)."""
     s_threshold: float = 1e-9
     """||s|| below which the corrective control is 0, rad/s."""
     control_dt: float = 0.001
@@ -157,14 +158,16 @@ class Afsmc:
         else:
             uck = uch = 0.0
         rawk, rawh = uek + uck, ueh + uch  # eq 22
-        if c.lead_s > 0.0:
-            pk, ph = (rawk, rawh) if self._u_prev is None else self._u_prev
-            self._u_prev = (rawk, rawh)
-            rate = c.lead_s / c.control_dt
-            rawk, rawh = rawk + rate * (rawk - pk), rawh + rate * (rawh - ph)
         uk = min(1.0, max(-1.0, rawk))
         uh = min(1.0, max(-1.0, rawh))
-        if not (c.freeze_when_saturated and (uk != rawk or uh != rawh)):
+        saturated = uk != rawk or uh != rawh
+        if c.lead_s > 0.0:  # lead on the achievable (clipped) command
+            pk, ph = (uk, uh) if self._u_prev is None else self._u_prev
+            self._u_prev = (uk, uh)
+            rate = c.lead_s / c.control_dt
+            uk = min(1.0, max(-1.0, uk + rate * (uk - pk)))
+            uh = min(1.0, max(-1.0, uh + rate * (uh - ph)))
+        if not (c.freeze_when_saturated and saturated):
             kf, kg = c.control_dt * c.eta_f, c.control_dt * c.eta_g
             self._theta -= np.outer((kf * sk, kf * sh, kg * sk * uek, kg * sk * ueh,
                                      kg * sh * uek, kg * sh * ueh), psi)  # eqs 20-21
@@ -195,13 +198,13 @@ class Afsmc:
         else:
             u_c = np.zeros(self.m)
         u_raw = u_eq + u_c  # eq 22
-        if c.lead_s > 0.0:
-            prev = u_raw if self._u_prev is None else self._u_prev
-            self._u_prev = u_raw
-            u_raw = u_raw + c.lead_s * (u_raw - prev) / c.control_dt
         u = np.clip(u_raw, -1.0, 1.0)
+        if c.lead_s > 0.0:
+            prev = u if self._u_prev is None else np.asarray(self._u_prev)
+            self._u_prev = tuple(u)
+            u = np.clip(u + c.lead_s * (u - prev) / c.control_dt, -1.0, 1.0)
         # adaptation (eqs 20-21), explicit Euler at the control rate
-        if not (c.freeze_when_saturated and np.any(u != u_raw)):
+        if not (c.freeze_when_saturated and np.any(np.clip(u_raw, -1, 1) != u_raw)):
             st.theta_f -= c.control_dt * c.eta_f * np.outer(s, psi)
             st.theta_g -= c.control_dt * c.eta_g * (s[:, None, None] * u_eq[None, :, None]
                                                     * psi[None, None, :])

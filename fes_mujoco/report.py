@@ -106,9 +106,11 @@ def markdown(results: list[dict], found: list[Check], plants: list[str], figures
             solved.setdefault((r["controller"], info["file"]), (r, info))
     if solved:
         out += ["## Optimal control (SPEC 7)", "",
-                "Multiple shooting (CasADi, IPOPT), stimulation held over 10 ms intervals, RK4, "
-                "on the replayed-GRF model with known parameters and no noise; solved once per "
-                "horizon and cached, then played open loop.", "",
+                "Multiple shooting (CasADi, IPOPT), stimulation held over 10 ms intervals, on "
+                "the replayed-GRF model with known parameters and no noise, stepped as the "
+                "plants step it (semi-implicit Euler at 0.5 ms, exact activation updates); "
+                "solved once per horizon and cached, then played open loop in each scenario, "
+                "process noise included (the ablation table shows it without).", "",
                 "| controller | horizon (s) | variables | constraints | iterations | status | "
                 "solve (s) | cached | largest defect |", "|---|---|---|---|---|---|---|---|---|"]
         for (ctrl, _), (r, info) in sorted(solved.items()):
@@ -122,7 +124,8 @@ def markdown(results: list[dict], found: list[Check], plants: list[str], figures
     if ablation:
         out += ["## What each departure buys (replayed_grf, fixed, "
                 f"{ablation[0]['strides']} strides)", "",
-                "Each row removes one departure from `afsmc`, or changes one setting.", ""]
+                "Each row removes one departure from `afsmc`, or changes one setting; the last "
+                "rows turn the process noise off.", ""]
         out += ablation_lines(ablation)
     if figures:
         out += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]

@@ -12,7 +12,14 @@ import numpy as np
 from scipy.signal import butter, lfilter
 
 from . import analytic
-from .muscles import JointMuscles, MuscleParameters
+from .muscles import (
+    JointMuscles,
+    MuscleParameters,
+    passive_resistance,
+    torque_angle,
+    torque_velocity_extensor,
+    torque_velocity_flexor,
+)
 from .plants import Plant
 
 SCENARIOS = ("fixed", "disturbance", "time_varying", "fatigue")
@@ -28,22 +35,51 @@ FATIGUE_TAU_S = 30.0  # s
 STRIDES = {"fixed": 5, "disturbance": 5, "time_varying": 5, "fatigue": 25}
 
 
-def peak_reference_torques(plant: Plant) -> tuple[float, float]:
-    """Peak |joint torque| (knee, hip) over one stride from inverse dynamics of the reference
-    on eq 25 (with the recorded hip path and GRF), N·m."""
+def reference_torques(plant: Plant, every: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """(step indices, (n, 2) joint torques (knee, hip), N·m) over one stride from inverse
+    dynamics of the reference on eq 25, with the recorded hip path and GRF."""
     r, g = plant.ref, plant.geometry
     n = int(round(plant.template.stride_time / plant.dt))
     r.ensure(n)
-    peak = np.zeros(2)
-    for k in range(0, n, 5):
+    idx = np.arange(0, n, every)
+    out = np.empty((len(idx), 2))
+    for row, k in enumerate(idx):
         q, qd = (r.knee[k], r.hip[k]), (r.knee_d[k], r.hip_d[k])
         qdd = np.array([r.knee_dd[k], r.hip_dd[k]])
         hip_acc = (r.hip_ax[k], r.hip_az[k])
         grf, cop = (r.grf_x[k], r.grf_z[k]), (r.cop_rel[k], -r.hip_z[k])
-        tau = (analytic.mass_matrix(g, q) @ qdd + analytic.bias(g, q, qd, hip_acc)
-               - analytic.force_torques(g, q, grf, cop))
-        peak = np.maximum(peak, np.abs(tau))
+        out[row] = (analytic.mass_matrix(g, q) @ qdd + analytic.bias(g, q, qd, hip_acc)
+                    - analytic.force_torques(g, q, grf, cop))
+    return idx, out
+
+
+def peak_reference_torques(plant: Plant) -> tuple[float, float]:
+    """Peak |joint torque| (knee, hip) over one stride from inverse dynamics of the reference
+    on eq 25 (with the recorded hip path and GRF), N·m."""
+    _, tau = reference_torques(plant)
+    peak = np.abs(tau).max(axis=0)
     return float(peak[0]), float(peak[1])
+
+
+def required_activation(plant: Plant) -> np.ndarray:
+    """(n, 4) the least activation of each muscle (MUSCLES order) that produces the reference's
+    inverse-dynamics torque over one stride, with the passive torque and eqs 27-28 at the
+    reference's angle and velocity, one muscle of a pair at a time; > 1 means out of reach."""
+    idx, tau = reference_torques(plant)
+    p, r = plant.muscles.params, plant.ref
+    out = np.zeros((len(idx), 4))
+    for row, k in enumerate(idx):
+        for j, (jm, x, xd) in enumerate(((p.knee, r.knee[k], r.knee_d[k]),
+                                         (p.hip, r.hip[k], r.hip_d[k]))):
+            active = tau[row, j] + passive_resistance(jm, x, xd)
+            if active >= 0:
+                cap = torque_angle(jm.flexor_c, x) * torque_velocity_flexor(jm.b, xd)
+                col = 2 * j
+            else:
+                cap = torque_angle(jm.extensor_c, x) * torque_velocity_extensor(jm.b, xd)
+                col = 2 * j + 1
+            out[row, col] = abs(active) / cap if cap > 0 else np.inf
+    return out
 
 
 def process_noise(rng: np.random.Generator, n: int, dt: float, sd: tuple[float, float],

@@ -35,6 +35,8 @@ ABLATIONS = (
     ("4 memberships per input", "afsmc", {"memberships": 4}, True),
     ("afsmc, no process noise", "afsmc", {}, False),
     ("paper's law, no process noise", "afsmc_paper", {}, False),
+    ("optimal_lambda0, no process noise", "optimal_lambda0", {}, False),
+    ("optimal_lambda0.001, no process noise", "optimal_lambda0.001", {}, False),
 )
 OPTIMAL_SCENARIOS = ("fixed", "time_varying")  # the paper's optimal-control rows
 QUICK_STRIDES = {"fixed": 2, "disturbance": 5, "time_varying": 2, "fatigue": 3}
@@ -114,37 +116,66 @@ def validate(plants: list[str], out: Path, quick: bool = False, seed: int = 0,
                            overrides=tuple(changes.items()))
             progress.total += 1
             progress.begin(f"ablation: {label}")
-            run = execute(spec, subject, template, progress)
+            run = execute(spec, subject, template, progress, resolve=resolve)
             ablation.append({"label": label, **run.result})
             write_json(out / "ablation.json", ablation)
     found = checks(results)
     write_json(out / "checks.json", {"checks": [c.as_dict() for c in found],
                                      "all_passed": all(c.passed for c in found)})
     (out / "report.md").write_text(markdown(results, found, plants, figs, command, ablation,
-                                            capacity_notes(subject)))
+                                            capacity_notes(subject, template)))
     failed = [c for c in found if not c.passed]
     return (1 if failed else 0), results
 
 
-def capacity_notes(subject) -> list[str]:
-    """What the stimulated muscles can deliver at most, beside the scenario's demands."""
-    from .muscles import muscle_parameters, torque_angle
-    from .scenarios import DISTURBANCE_NM
-    from .subject import default_subject
+def capacity_notes(subject, template) -> list[str]:
+    """What the stimulated muscles can deliver, beside what the scenarios ask of them."""
+    from .muscles import MUSCLES, torque_angle
+    from .plants import make_plant
+    from .scenarios import (
+        DISTURBANCE_NM,
+        FATIGUE_FLOOR,
+        FATIGUE_TAU_S,
+        NOISE_FRACTION,
+        STRIDES,
+        peak_reference_torques,
+        required_activation,
+    )
 
-    subject = subject or default_subject()
-    p = muscle_parameters(subject.mass_kg, subject.height_m, subject.fes_strength)
+    plant = make_plant("replayed_grf", subject, template)
+    p = plant.muscles.params
     grid = [math.radians(a) for a in range(-30, 121)]
-    peak = {f"{joint} {side}": max(torque_angle(getattr(p, joint).__getattribute__(
-        f"{side}_c"), x) for x in grid) for joint in ("knee", "hip")
-        for side in ("flexor", "extensor")}
-    lines = [f"Peak stimulated torque at u = 1 over -30..120 deg on {subject.name}: "
+    peak = {f"{joint} {side}": max(torque_angle(getattr(getattr(p, joint), f"{side}_c"), x)
+                                   for x in grid)
+            for joint in ("knee", "hip") for side in ("flexor", "extensor")}
+    lines = [f"Peak stimulated torque at u = 1 over -30..120 deg on {plant.subject.name}: "
              + ", ".join(f"{k} {v:.0f} N·m" for k, v in peak.items()) + "."]
     for side, sign in (("flexor", "posterior (-)"), ("extensor", "anterior (+)")):
         if peak[f"hip {side}"] < DISTURBANCE_NM:
             lines.append(f"The {sign} {DISTURBANCE_NM:.0f} N·m disturbance exceeds the hip "
                          f"{side}'s peak ({peak[f'hip {side}']:.0f} N·m) before any gait "
                          "torque: no stimulation in [-1, 1] can reject it.")
+    need = required_activation(plant)
+    top = need.max(axis=0)
+    end = STRIDES["fatigue"] * plant.template.stride_time
+    gain_end = FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-end / FATIGUE_TAU_S)
+    lines.append("Least activation that produces the reference's inverse-dynamics torque "
+                 "(one muscle of a pair at a time, no noise): peak "
+                 + ", ".join(f"{m} {a:.2f}" for m, a in zip(MUSCLES, top, strict=True))
+                 + f"; mean of the four {100 * need.mean():.1f} % (the floor under ATMA).")
+    worst = float(top.max())
+    if worst / gain_end > 1:
+        t_out = -FATIGUE_TAU_S * math.log((worst - FATIGUE_FLOOR) / (1 - FATIGUE_FLOOR)) \
+            if worst > FATIGUE_FLOOR else math.inf
+        name = MUSCLES[int(top.argmax())]
+        lines.append(f"Fatigue: the gain is {gain_end:.2f} after {STRIDES['fatigue']} strides "
+                     f"({end:.1f} s); the {name} then needs an activation of "
+                     f"{worst / gain_end:.2f} at its peak: out of reach from t = {t_out:.1f} s "
+                     "on, before any noise.")
+    kn, hp = peak_reference_torques(plant)
+    lines.append(f"Process noise SD: {NOISE_FRACTION * kn:.1f} N·m (knee), "
+                 f"{NOISE_FRACTION * hp:.1f} N·m (hip), 20 % of the peak reference torques "
+                 f"{kn:.1f} and {hp:.1f} N·m, to be resisted by muscle on top of the gait.")
     return lines
 
 

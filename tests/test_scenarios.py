@@ -83,3 +83,22 @@ def test_bad_scenario_inputs():
         make_scenario("windy", plant, 0)
     with pytest.raises(ValueError, match="strides"):
         make_scenario("fixed", plant, 0, strides=0)
+
+
+def test_required_activation_scales_inversely_with_strength():
+    from dataclasses import replace
+
+    from fes_mujoco.scenarios import required_activation
+
+    plant = make_plant("replayed_grf")
+    base = required_activation(plant)
+    p = plant.muscles.params
+    strong = replace(p, knee=replace(p.knee, flexor_c=tuple(2 * c for c in p.knee.flexor_c),
+                                     extensor_c=tuple(2 * c for c in p.knee.extensor_c)))
+    plant.muscles.set_parameters(strong)
+    doubled = required_activation(plant)
+    np.testing.assert_allclose(doubled[:, :2], base[:, :2] / 2, rtol=1e-12)
+    np.testing.assert_array_equal(doubled[:, 2:], base[:, 2:])
+    # one muscle of a pair at a time, and the reference is within reach of a fresh patient
+    assert np.all((base[:, 0] == 0) | (base[:, 1] == 0))
+    assert 0 < base.max() < 1
