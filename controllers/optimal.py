@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -27,9 +28,9 @@ COMPLEMENTARITY = 1e-8  # flexor x extensor stimulation allowed by the relaxed c
 SMOOTHING = 1e-2  # width of the smooth split and activation switch of the warm-start stage
 
 
-@dataclass(frozen=True)
-class JointModel:
-    """One joint's muscles and passive tissue (SPEC 3), SI."""
+class JointModel(Protocol):
+    """One joint's muscles and passive tissue (SPEC 3), SI: what the optimiser reads (the
+    plants' ``JointMuscles`` has these fields)."""
 
     flexor_c: tuple[float, float, float]
     extensor_c: tuple[float, float, float]

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from controllers.optimal import (
-    JointModel,
     LegModel,
     OcpInputs,
     OcpSolution,
@@ -38,13 +37,8 @@ def cache_dir() -> Path:
 def leg_model(plant: Plant) -> LegModel:
     """The plant's nominal model with known parameters (what the optimiser may use)."""
     g, p = plant.geometry, plant.muscles.params
-
-    def joint(j):
-        return JointModel(tuple(j.flexor_c), tuple(j.extensor_c), tuple(j.b), j.x0, tuple(j.d))
-
     return LegModel(g.thigh_mass, g.thigh_length, g.thigh_com, g.thigh_inertia, g.shank_mass,
-                    g.shank_com, g.shank_inertia, joint(p.knee), joint(p.hip), p.tau_act,
-                    p.tau_deact)
+                    g.shank_com, g.shank_inertia, p.knee, p.hip, p.tau_act, p.tau_deact)
 
 
 def ocp_inputs(plant: Plant, duration: float, dt: float = OCP_DT) -> OcpInputs:
