@@ -71,10 +71,12 @@ def grf_comparison(trace: Trace, body_weight_n: float, stride_time: float,
     out["grf_peak_z_bw"] = float(g[:, 1].max() / body_weight_n)
     out["grf_recorded_peak_z_bw"] = float(rec[:, 1].max() / body_weight_n)
     threshold = CONTACT_THRESHOLD_BW * body_weight_n
+    strides = max((t[-1] - t[0] + (t[1] - t[0])) / stride_time, 1e-9)
     for label, fz in (("", g[:, 1]), ("recorded_", rec[:, 1])):
         hs, to = gait_events(t, fz, stride_time, threshold)
         out[f"{label}heel_strike_pct"] = mean_phase(hs, 0.0)
         out[f"{label}toe_off_pct"] = mean_phase(to, toe_off_pct)
+        out[f"{label}contact_onsets_per_stride"] = len(hs) / strides
     for event in ("heel_strike_pct", "toe_off_pct"):
         a, b = out[event], out[f"recorded_{event}"]
         out[f"{event}_error"] = None if a is None or b is None else _wrap_pct(a - b)
@@ -152,12 +154,19 @@ def reference_clearance(plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 100.0 * idx / n, out[:, 0], out[:, 1]
 
 
+MAX_ONSETS_PER_STRIDE = 1.5  # more, and the foot chatters: there is no one heel strike to time
+
+
 def target_checks(default: dict, replayed: dict) -> list[dict]:
     out = []
+    onsets = default.get("contact_onsets_per_stride", 0.0)
     for key, limit, kind in TARGETS:
         v = default.get(key)
         ok = v is not None and (abs(v) <= limit if kind == "abs" else
                                 v >= limit if kind == "min" else v <= limit)
+        if key in ("heel_strike_pct_error", "toe_off_pct_error") and onsets > \
+                MAX_ONSETS_PER_STRIDE:
+            ok = False  # a mean over chattering contacts is not a gait event
         out.append({"name": key, "value": v, "limit": limit, "kind": kind, "passed": ok})
     lim = TRACKING_FACTOR * replayed["mae_mean_deg"]
     v = default["mae_mean_deg"]
@@ -234,6 +243,7 @@ ROWS = (("mean MAE (deg)", "mae_mean_deg"), ("knee MAE (deg)", "mae_knee_deg"),
         ("AP GRF correlation", "grf_corr_x"), ("peak vertical GRF (BW)", "grf_peak_z_bw"),
         ("heel strike (% cycle)", "heel_strike_pct"), ("toe off (% cycle)", "toe_off_pct"),
         ("heel strike error (% cycle)", "heel_strike_pct_error"),
+        ("contact onsets per stride", "contact_onsets_per_stride"),
         ("toe off error (% cycle)", "toe_off_pct_error"),
         ("penetration max (mm)", "penetration_max_mm"), ("slip max per stance (cm)", "slip_max_cm"))
 
@@ -252,7 +262,10 @@ def comparison_markdown(doc: dict, figures: list[str]) -> str:
             vals.append(_f(100 * v if key == "saturation_fraction" and v is not None else v))
         lines.append(f"| {label} | " + " | ".join(vals) + " |")
     rec = doc["plants"]["contact"]["metrics"]
-    lines += ["", f"Recorded: heel strike {_f(rec.get('recorded_heel_strike_pct'))} %, toe off "
+    lines += ["", "Heel strike and toe off are circular means of the vertical GRF crossing 2 % BW; "
+              f"with more than {MAX_ONSETS_PER_STRIDE} contact onsets per stride the foot "
+              "chatters and their targets count as failed.", "",
+              f"Recorded: heel strike {_f(rec.get('recorded_heel_strike_pct'))} %, toe off "
               f"{_f(rec.get('recorded_toe_off_pct'))} %, peak "
               f"{_f(rec.get('grf_recorded_peak_z_bw'))} BW.", "",
               "## Targets (default compliant contact)", "", "| target | ours | limit | |",
@@ -269,13 +282,16 @@ def comparison_markdown(doc: dict, figures: list[str]) -> str:
               "mm. No plant with a floor can follow that reference in stance; the replayed-GRF "
               "plant never notices.", "", "## Sensitivity (contact plant)", "",
               "| setting | mean MAE | ATMA % | GRF z RMS (BW) | GRF z corr | peak (BW) | HS err "
-              "| TO err | penetration mm | slip cm |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "| TO err | onsets/stride | penetration mm | slip cm |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in doc["sensitivity"]:
         m = s["metrics"]
         lines.append(f"| {s['label']} | {_f(m.get('mae_mean_deg'))} | {_f(m.get('atma_pct'))} | "
                      f"{_f(m.get('grf_rms_diff_z_bw'))} | {_f(m.get('grf_corr_z'))} | "
                      f"{_f(m.get('grf_peak_z_bw'))} | {_f(m.get('heel_strike_pct_error'))} | "
-                     f"{_f(m.get('toe_off_pct_error'))} | {_f(m.get('penetration_max_mm'))} | "
+                     f"{_f(m.get('toe_off_pct_error'))} | "
+                     f"{_f(m.get('contact_onsets_per_stride'), 1)} | "
+                     f"{_f(m.get('penetration_max_mm'))} | "
                      f"{_f(m.get('slip_max_cm'))} |")
     if figures:
         lines += ["", "## Figures", ""] + [f"![{f}]({f})" for f in figures]

@@ -102,3 +102,19 @@ def test_gait_events_and_slip_by_hand():
     c = np.full((6, 2, 4), np.nan)
     c[1:4, 1, 0] = [0.0, 0.004, 0.01]
     assert slip_per_stance(c) == pytest.approx([0.01])
+
+
+def test_chattering_contact_fails_the_event_targets():
+    from fes_mujoco.contact_compare import target_checks
+
+    trace, bw, _, _ = _synthetic(shift_pct=0.0, scale=1.0, slip_m=0.0)
+    clean = grf_comparison(trace, bw, 1.0, 60.0)
+    assert clean["contact_onsets_per_stride"] == pytest.approx(1.0, abs=0.01)
+    trace.grf[::7, 1] = 0.0  # the foot leaves the floor every 7 ms
+    chatter = grf_comparison(trace, bw, 1.0, 60.0)
+    assert chatter["contact_onsets_per_stride"] > 50
+    base = {"mae_mean_deg": 1.0}
+    names = {c["name"]: c["passed"] for c in target_checks({**chatter, **base}, base)}
+    assert not names["heel_strike_pct_error"] and not names["toe_off_pct_error"]
+    names = {c["name"]: c["passed"] for c in target_checks({**clean, **base}, base)}
+    assert names["heel_strike_pct_error"] and names["toe_off_pct_error"]
