@@ -14,6 +14,7 @@ import numpy as np
 from .closed_loop import Trace
 
 CONTACT_THRESHOLD_BW = 0.02  # vertical GRF above 2 % of body weight counts as foot contact
+MIN_SPELL_S = 0.02  # contact or swing spells shorter than this are merged (debounce)
 
 
 def _wrap_pct(x: float) -> float:
@@ -21,11 +22,36 @@ def _wrap_pct(x: float) -> float:
     return (x + 50.0) % 100.0 - 50.0
 
 
+def contact_state(fz: np.ndarray, threshold: float, min_samples: int) -> np.ndarray:
+    """Foot-on-floor flags from the vertical GRF: on above ``threshold``, off below half of it
+    (hysteresis), and on or off spells shorter than ``min_samples`` merged into their
+    neighbours, shortest first (a toe skimming the floor breaks contact for single steps)."""
+    on = np.empty(len(fz), dtype=bool)
+    state = bool(fz[0] > threshold)
+    for i, f in enumerate(fz):
+        if state and f < 0.5 * threshold:
+            state = False
+        elif not state and f > threshold:
+            state = True
+        on[i] = state
+    while min_samples > 1:  # flip the shortest inner spell until none is below min_samples
+        edges = np.flatnonzero(on[1:] != on[:-1]) + 1
+        if len(edges) < 2:
+            break
+        lengths = np.diff(edges)
+        k = int(np.argmin(lengths))
+        if lengths[k] >= min_samples:
+            break
+        on[edges[k]:edges[k + 1]] = ~on[edges[k]:edges[k + 1]]
+    return on
+
+
 def gait_events(t: np.ndarray, fz: np.ndarray, stride_time: float, threshold: float,
-                ) -> tuple[list[float], list[float]]:
+                min_spell_s: float = MIN_SPELL_S) -> tuple[list[float], list[float]]:
     """Heel strikes and toe offs in % of the cycle (0 = the reference's heel strike) from the
-    vertical GRF: a heel strike is a rise above ``threshold`` N, a toe off a fall below it."""
-    on = fz > threshold
+    vertical GRF (see ``contact_state``)."""
+    dt = t[1] - t[0] if len(t) > 1 else 1.0
+    on = contact_state(fz, threshold, max(1, int(round(min_spell_s / dt))))
     phase = 100.0 * ((t - t[0]) / stride_time % 1.0)
     rises = np.flatnonzero(on[1:] & ~on[:-1]) + 1
     falls = np.flatnonzero(~on[1:] & on[:-1]) + 1
@@ -121,6 +147,7 @@ def sensitivity_settings(subject, contact):
 
 
 PLANTS = ("replayed_grf", "contact", "contact_imposed")
+FOOTED = ("contact", "contact_imposed")
 # SPEC 4.4 / issue targets for the default compliant contact
 TARGETS = (("heel_strike_pct_error", 3.0, "abs"), ("toe_off_pct_error", 3.0, "abs"),
            ("grf_corr_z", 0.9, "min"), ("grf_rms_diff_z_bw", 0.15, "max"),
@@ -199,9 +226,11 @@ def compare_contact(out, strides: int = 5, seed: int = 0, controller: str = "afs
         run = execute(RunSpec(controller=controller, plant=plant, scenario="fixed", seed=seed,
                               strides=strides), subject, template, progress)
         runs[plant] = run
+        metrics = dict(run.result["metrics"])
+        if plant not in FOOTED:  # the replayed plant's "foot" GRF is the recording's own
+            metrics.update(grf_comparison(run.trace, bw, stride, to_pct))
         entry = {"completed": run.result["completed"], "stop": run.result["stop"],
-                 "metrics": {**run.result["metrics"],
-                             **grf_comparison(run.trace, bw, stride, to_pct)}}
+                 "metrics": metrics}
         doc["plants"][plant] = entry
         write_json(out / "comparison.json", doc)
     for label, contact, subj in list(sensitivity_settings(subject, ContactConfig()))[1:]:
@@ -210,8 +239,7 @@ def compare_contact(out, strides: int = 5, seed: int = 0, controller: str = "afs
                               seed=seed, strides=strides, contact=contact), subj, template,
                       progress)
         doc["sensitivity"].append({"label": label, "completed": run.result["completed"],
-                                   "metrics": {**run.result["metrics"], **grf_comparison(
-                                       run.trace, bw, stride, to_pct)}})
+                                   "metrics": run.result["metrics"]})
         write_json(out / "comparison.json", doc)
     default = doc["plants"]["contact"]["metrics"]
     doc["sensitivity"].insert(0, {"label": "default", "completed": True, "metrics": default})

@@ -64,17 +64,3 @@ def tracking_metrics(trace: Trace, stride_time: float) -> dict:
             out[f"{label}_mae_hip_deg"] = metrics.mae_deg(e[sel, 1])
             out[f"{label}_atma_pct"] = metrics.atma_pct(trace.act[sel])
     return out
-
-
-def grf_metrics(trace: Trace, body_weight_n: float) -> dict:
-    """Emergent against recorded GRF (SPEC 4.4): RMS difference (BW), correlation, peaks."""
-    g, rec = trace.grf, trace.grf_recorded
-    out = {}
-    for j, axis in enumerate(("x", "z")):
-        diff = (g[:, j] - rec[:, j]) / body_weight_n
-        out[f"grf_rms_diff_{axis}_bw"] = float(np.sqrt(np.mean(diff ** 2)))
-        both = np.std(g[:, j]) > 0 and np.std(rec[:, j]) > 0
-        out[f"grf_corr_{axis}"] = float(np.corrcoef(g[:, j], rec[:, j])[0, 1]) if both else None
-    out["grf_peak_z_bw"] = float(np.max(g[:, 1]) / body_weight_n)
-    out["grf_recorded_peak_z_bw"] = float(np.max(rec[:, 1]) / body_weight_n)
-    return out

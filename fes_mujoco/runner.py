@@ -7,12 +7,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .closed_loop import Trace, run_closed_loop
+from .contact_compare import grf_comparison
 from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
 from .model import ContactConfig
 from .optimal_setup import OPTIMAL, make_optimal
 from .plants import GRAVITY, MUJOCO_PLANTS, PLANTS, Plant, PlantConfig, make_plant
-from .results import grf_metrics, tracking_metrics, versions
+from .results import tracking_metrics, versions
 from .scenarios import SCENARIOS, make_scenario
 from .subject import Subject, default_subject
 
@@ -92,7 +93,8 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     sim = len(trace.t) * config.control_dt
     metrics = tracking_metrics(trace, template.stride_time)
     if spec.plant in FOOTED_PLANTS:
-        metrics.update(grf_metrics(trace, subject.mass_kg * GRAVITY))
+        metrics.update(grf_comparison(trace, subject.mass_kg * GRAVITY, template.stride_time,
+                                      100 * template.toe_off_phase))
     strides = spec.strides if spec.strides is not None else round(
         n * config.control_dt / template.stride_time)
     result = {

@@ -75,8 +75,9 @@ def test_grf_metrics_on_a_synthetic_case_with_known_answers():
     m = grf_comparison(trace, bw, 1.0, 60.0)
     assert m["heel_strike_pct_error"] == pytest.approx(3.0, abs=0.15)
     assert m["toe_off_pct_error"] == pytest.approx(3.0, abs=0.15)
-    # the 2 % BW threshold is crossed 60/pi asin(0.02) = 0.38 % before the end of stance
-    assert m["recorded_toe_off_pct"] == pytest.approx(60.0 - 60 / math.pi * math.asin(0.02),
+    # contact ends when the force falls below half the 2 % BW threshold (hysteresis), which
+    # is 60/pi asin(0.01) = 0.19 % before the end of stance
+    assert m["recorded_toe_off_pct"] == pytest.approx(60.0 - 60 / math.pi * math.asin(0.01),
                                                       abs=0.1)  # one 1 ms sample
     assert m["grf_peak_z_bw"] == pytest.approx(1.1, abs=1e-3)
     expected_rms = np.sqrt(np.mean((emer - rec) ** 2)) / bw
@@ -110,9 +111,14 @@ def test_chattering_contact_fails_the_event_targets():
     trace, bw, _, _ = _synthetic(shift_pct=0.0, scale=1.0, slip_m=0.0)
     clean = grf_comparison(trace, bw, 1.0, 60.0)
     assert clean["contact_onsets_per_stride"] == pytest.approx(1.0, abs=0.01)
-    trace.grf[::7, 1] = 0.0  # the foot leaves the floor every 7 ms
+    skim = trace.grf.copy()
+    trace.grf[::7, 1] = 0.0  # single-step dropouts (a skimming toe) are debounced away
+    assert grf_comparison(trace, bw, 1.0, 60.0)["contact_onsets_per_stride"] == pytest.approx(
+        1.0, abs=0.01)
+    trace.grf[:] = skim
+    trace.grf[(np.arange(len(trace.t)) // 25) % 2 == 1, 1] = 0.0  # 25 ms off in every 50 ms
     chatter = grf_comparison(trace, bw, 1.0, 60.0)
-    assert chatter["contact_onsets_per_stride"] > 50
+    assert chatter["contact_onsets_per_stride"] > 10
     base = {"mae_mean_deg": 1.0}
     names = {c["name"]: c["passed"] for c in target_checks({**chatter, **base}, base)}
     assert not names["heel_strike_pct_error"] and not names["toe_off_pct_error"]
