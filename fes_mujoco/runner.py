@@ -12,7 +12,7 @@ from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
 from .model import ContactConfig
 from .optimal_setup import OPTIMAL, make_optimal
-from .plants import GRAVITY, MUJOCO_PLANTS, PLANTS, Plant, PlantConfig, make_plant
+from .plants import GRAVITY, PLANTS, Plant, PlantConfig, make_plant
 from .results import tracking_metrics, versions
 from .scenarios import SCENARIOS, make_scenario
 from .subject import Subject, default_subject
@@ -76,15 +76,14 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
                          contact=spec.contact)
     plant = make_plant(spec.plant, subject, template, config)
     scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides, spec.noise)
-    optimal = None
     if spec.controller in OPTIMAL:
-        controller, optimal = make_optimal(spec.controller, plant, n * config.control_dt,
-                                           resolve=resolve)
-        controller_config, partition = {"open_loop": optimal}, None
+        controller, solution = make_optimal(spec.controller, plant, n * config.control_dt,
+                                            resolve=resolve)
+        controller_config, partition = {"open_loop": solution}, None
     else:
         controller = make_controller(spec.controller, plant, spec.memberships,
                                      **dict(spec.overrides))
-        controller_config = _jsonable(asdict(controller.config))
+        controller_config = asdict(controller.config)
         partition = {"centres": controller.basis.partition.centres,
                      "widths": controller.basis.partition.widths}
     start = time.perf_counter()
@@ -101,7 +100,7 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
         "controller": spec.controller, "plant": spec.plant, "scenario": spec.scenario,
         "seed": spec.seed, "strides": strides,
         "completed": trace.completed, "stop": trace.stop,
-        "config": {"run": asdict(spec), "plant": _plant_config(config),
+        "config": {"run": asdict(spec), "plant": asdict(config),
                    "controller": controller_config,
                    "fuzzy_partition": partition,
                    "subject": subject.resolved(),
@@ -122,18 +121,3 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
         result["timing"]["logging_s"] = time.perf_counter() - start
         result["recording"] = str(rrd)
     return Run(spec, result, trace, plant, controller)
-
-
-def _plant_config(config: PlantConfig) -> dict:
-    return _jsonable(asdict(config))
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    return x
-
-
-__all__ = ["FOOTED_PLANTS", "MUJOCO_PLANTS", "Run", "RunSpec", "execute"]
