@@ -64,8 +64,9 @@ def controller_times(run, samples: int = 5000) -> np.ndarray:
 
 def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
     doc = {"strides": strides, "repeats": repeats, "physics_dt": 0.0005, "control_dt": 0.001,
-           "bare_us_per_step": {}, "closed_loop_us_per_step": {}, "ratio_to_bare": {},
-           "realtime_factor": {}, "bare_realtime_factor": {}, "spread": {}}
+           "bare_us_per_step": None, "bare_us_per_step_by_plant": {},
+           "closed_loop_us_per_step": {}, "ratio_to_bare": {}, "realtime_factor": {},
+           "bare_realtime_factor": {}, "spread": {}}
     logging = []
     for plant in PLANTS:
         loops, bares, logs = [], [], []
@@ -79,7 +80,7 @@ def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
         bares = bare_physics(run, repeats)
         loop, bare = statistics.median(loops), statistics.median(bares)
         doc["closed_loop_us_per_step"][plant] = loop
-        doc["bare_us_per_step"][plant] = bare
+        doc["bare_us_per_step_by_plant"][plant] = bare
         doc["ratio_to_bare"][plant] = loop / bare
         doc["realtime_factor"][plant] = 1e6 * run.plant.dt / loop
         doc["bare_realtime_factor"][plant] = 1e6 * run.plant.dt / bare
@@ -89,6 +90,8 @@ def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
         progress(f"{plant:<14} bare {bare:6.2f} us/step ({1e6 * run.plant.dt / bare:5.0f}x real "
                  f"time)   closed loop {loop:6.2f} us/step ({1e6 * run.plant.dt / loop:5.1f}x)   "
                  f"ratio {loop / bare:5.2f}   logging +{statistics.median(logs):4.1f} %")
+    # SPEC 12's single figure: the paper's plant (replayed_grf); each plant's is beside it
+    doc["bare_us_per_step"] = doc["bare_us_per_step_by_plant"]["replayed_grf"]
     times = controller_times(run)
     doc["logging_overhead_pct"] = statistics.median(logging)
     doc["controller_step_median_us"] = float(np.median(times))

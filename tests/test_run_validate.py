@@ -124,3 +124,17 @@ def test_validate_quick_contract_and_exit_code(tmp_path):
     assert [c.as_dict() for c in checks(results)] == found["checks"]
     report = (tmp_path / "report.md").read_text()
     assert "| | | paper | 0.90 ± 0.74 | 0.81 ± 0.51 | 0.85 | 4.85 | 2.44 | 14.65 | |" in report
+
+
+def test_bench_json_has_the_spec_fields(tmp_path, monkeypatch):
+    from fes_mujoco import bench
+
+    doc = bench.bench(strides=1, repeats=1, progress=lambda *_: None)
+    assert isinstance(doc["bare_us_per_step"], float) and doc["bare_us_per_step"] > 0
+    for key in ("closed_loop_us_per_step", "ratio_to_bare", "realtime_factor"):
+        assert set(doc[key]) == {"replayed_grf", "contact"}
+    for plant in ("replayed_grf", "contact"):
+        ratio = doc["closed_loop_us_per_step"][plant] / doc["bare_us_per_step_by_plant"][plant]
+        assert doc["ratio_to_bare"][plant] == pytest.approx(ratio)
+    assert doc["controller_step_p99_us"] >= doc["controller_step_median_us"] > 0
+    assert doc["logging_overhead_pct"] > 0
