@@ -94,10 +94,13 @@ class Afsmc:
 
     m = 2
 
-    def __init__(self, partition: FuzzyPartition, config: AfsmcConfig | None = None) -> None:
+    def __init__(self, partition: FuzzyPartition, config: AfsmcConfig | None = None,
+                 use_jit: bool = True) -> None:
         if len(partition.centres) != 2 * self.m:
             raise ValueError(f"the fuzzy partition needs {2 * self.m} inputs (the state)")
         self.config = config or AfsmcConfig()
+        self.use_jit = use_jit
+        """Use the compiled step when numba is there (``controllers._jit``); same results."""
         self.basis = FuzzyBasis(partition)
         self.n_rules = partition.n_rules
         self.reset()
@@ -112,6 +115,27 @@ class Afsmc:
         self.state = AfsmcState(theta_f=self._theta[:m],
                                 theta_g=self._theta[m:].reshape(m, m, n))
         self._u_prev = None
+        self._setup_kernel()
+
+    def _setup_kernel(self) -> None:
+        """Use the compiled step (controllers._jit) when it is there and the partition is a
+        full grid with the same number of memberships per input."""
+        from . import _jit
+
+        part, c = self.basis.partition, self.config
+        counts = {len(x) for x in part.centres}
+        self._kernel = _jit.KERNEL if (self.use_jit and len(counts) == 1) else None
+        if self._kernel is None:
+            return
+        self._centres = np.array(part.centres, dtype=float)
+        self._iw = 0.5 / np.array(part.widths, dtype=float) ** 2
+        self._p = np.array([c.lam, c.k0, c.k1, c.eps0, c.delta0, c.ebar_f, c.ebar_g,
+                            -1.0 if c.boundary_layer is None else c.boundary_layer, c.lead_s,
+                            c.control_dt, c.eta_f, c.eta_g, c.s_threshold,
+                            1.0 if c.freeze_when_saturated else 0.0])
+        self._prev = np.zeros(3)
+        self._psi = np.empty(self.n_rules)
+        self._out = np.empty(14)
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer
@@ -120,10 +144,19 @@ class Afsmc:
     def step(self, t: float, x, ref) -> tuple[float, float]:
         """Stimulation u (knee, hip) in [-1, 1]. ref = ((q_d), (q_d'), (q_d'')).
 
-        Plain floats for the 2x2 algebra, numpy only for the rule-sized products."""
+        Plain floats for the 2x2 algebra, numpy only for the rule-sized products; the
+        compiled kernel does the same arithmetic when it is there."""
         c, st = self.config, self.state
         xk, xdk, xh, xdh = float(x[0]), float(x[1]), float(x[2]), float(x[3])
         (rk, rh), (rdk, rdh), (rddk, rddh) = ((float(a), float(b)) for a, b in ref)
+        if self._kernel is not None:
+            out = self._out
+            self._kernel(self._theta, self._centres, self._iw, (xk, xdk, xh, xdh),
+                         (rk, rh, rdk, rdh, rddk, rddh), self._p, self._prev, self._psi, out)
+            o = out.tolist()
+            st.s, st.u_eq, st.u_c, st.u = (o[2], o[3]), (o[4], o[5]), (o[6], o[7]), (o[0], o[1])
+            st.f_hat, st.g_hat = (o[8], o[9]), (o[10], o[11], o[12], o[13])
+            return (o[0], o[1])
         lam = c.lam
         ek, eh = rk - xk, rh - xh
         edk, edh = rdk - xdk, rdh - xdh

@@ -99,3 +99,58 @@ def test_fast_step_equals_reference_step(options):
         np.testing.assert_allclose(fast.state.u_eq, ref.state.u_eq, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(fast.state.theta_f, ref.state.theta_f, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(fast.state.theta_g, ref.state.theta_g, rtol=1e-9, atol=1e-9)
+
+
+def _states_of_a_run(strides=1.0):
+    """(x, ref) per control step of a real closed-loop run on replayed_grf."""
+    from fes_mujoco.closed_loop import run_closed_loop
+    from fes_mujoco.control import make_controller
+    from fes_mujoco.plants import make_plant
+
+    plant = make_plant("replayed_grf")
+    trace = run_closed_loop(plant, make_controller("afsmc", plant),
+                            duration=strides * plant.template.stride_time)
+    r, k = plant.ref, plant.n_substeps
+    xs = [(a[0], b[0], a[1], b[1]) for a, b in zip(trace.q.tolist(), trace.qd.tolist(),
+                                                    strict=True)]
+    refs = [((r.knee[i * k], r.hip[i * k]), (r.knee_d[i * k], r.hip_d[i * k]),
+             (r.knee_dd[i * k], r.hip_dd[i * k])) for i in range(len(xs))]
+    return plant, xs, refs
+
+
+def test_compiled_step_equals_plain_step():
+    from controllers import _jit
+    from fes_mujoco.control import controller_config, reference_partition
+
+    if _jit.KERNEL is None:
+        pytest.skip(f"no compiled path here ({_jit.REASON}); the plain path is the one in use")
+    plant, xs, refs = _states_of_a_run()
+    for name in ("afsmc", "afsmc_paper"):
+        cfg = controller_config(name, plant)
+        part = reference_partition(plant)
+        fast, plain = Afsmc(part, cfg), Afsmc(part, cfg, use_jit=False)
+        assert fast._kernel is not None and plain._kernel is None
+        for i, (x, r) in enumerate(zip(xs, refs, strict=True)):
+            a, b = fast.step(0.001 * i, x, r), plain.step(0.001 * i, x, r)
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(fast.state.u_eq, plain.state.u_eq, rtol=1e-9,
+                                       atol=1e-12)
+        np.testing.assert_allclose(fast.state.theta_f, plain.state.theta_f, rtol=1e-9,
+                                   atol=1e-9)
+        np.testing.assert_allclose(fast.state.theta_g, plain.state.theta_g, rtol=1e-9,
+                                   atol=1e-9)
+
+
+def test_without_numba_the_plain_path_runs():
+    code = ("import sys; sys.modules['numba'] = None; "
+            "from controllers import _jit; from controllers.afsmc import Afsmc; "
+            "from controllers.fuzzy import FuzzyPartition; "
+            "a = Afsmc(FuzzyPartition.uniform([0, -1, 0, -1], [1, 1, 1, 1], 3)); "
+            "u = a.step(0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0, 0), (0, 0))); "
+            "assert _jit.KERNEL is None and a._kernel is None and len(u) == 2; print(_jit.REASON)")
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "numba not installed" in out.stdout

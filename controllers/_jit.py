@@ -1,0 +1,124 @@
+"""Optional compiled AFSMC step (numba), the same arithmetic as ``Afsmc.step``.
+
+Used when numba imports and ``FES_MUJOCO_JIT`` is not ``0``; otherwise ``KERNEL`` is None and
+the controller runs its plain-Python step. Tests hold the two equal.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+KERNEL = None
+REASON = "numba not installed"
+
+# p: lam, k0, k1, eps0, delta0, ebar_f, ebar_g, phi (<= 0: sgn), lead_s, control_dt, eta_f,
+#    eta_g, s_threshold, freeze (1.0 / 0.0)
+# prev: has_prev, u_k, u_h of the last clipped command (lead)
+# out: u_k, u_h, s_k, s_h, ueq_k, ueq_h, uc_k, uc_h, f1, f2, g11, g12, g21, g22
+
+
+def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out):  # pragma: no cover - compiled
+    k = centres.shape[1]
+    lam, k0, k1, eps0, delta0 = p[0], p[1], p[2], p[3], p[4]
+    ebar_f, ebar_g, phi, lead, dt = p[5], p[6], p[7], p[8], p[9]
+    eta_f, eta_g, s_thr, freeze = p[10], p[11], p[12], p[13]
+    xk, xdk, xh, xdh = x[0], x[1], x[2], x[3]
+    ek, eh = ref[0] - xk, ref[1] - xh
+    edk, edh = ref[2] - xdk, ref[3] - xdh
+    sk, sh = edk + lam * ek, edh + lam * eh
+    vk, vh = ref[4] + lam * edk, ref[5] + lam * edh
+    # per-input normalised memberships, largest log subtracted
+    m = np.empty((4, k))
+    logs = np.empty(k)
+    for j in range(4):
+        top = -1e300
+        for i in range(k):
+            d = x[j] - centres[j, i]
+            logs[i] = -iw[j, i] * d * d
+            if logs[i] > top:
+                top = logs[i]
+        total = 0.0
+        for i in range(k):
+            logs[i] = math.exp(logs[i] - top)
+            total += logs[i]
+        for i in range(k):
+            m[j, i] = logs[i] / total
+    r = 0
+    for a in range(k):
+        for b in range(k):
+            ab = m[0, a] * m[1, b]
+            for c in range(k):
+                for d in range(k):
+                    psi[r] = ab * (m[2, c] * m[3, d])
+                    r += 1
+    n = psi.shape[0]
+    y = np.zeros(6)
+    for row in range(6):
+        acc = 0.0
+        for i in range(n):
+            acc += theta[row, i] * psi[i]
+        y[row] = acc
+    f1, f2, g11, g12, g21, g22 = y[0], y[1], y[2], y[3], y[4], y[5]
+    if phi <= 0.0:
+        swk = 1.0 if sk > 0 else (-1.0 if sk < 0 else 0.0)
+        swh = 1.0 if sh > 0 else (-1.0 if sh < 0 else 0.0)
+    else:
+        swk = min(1.0, max(-1.0, sk / phi))
+        swh = min(1.0, max(-1.0, sh / phi))
+    wk = -f1 + vk + k0 * sk + k1 * swk
+    wh = -f2 + vh + k0 * sh + k1 * swh
+    a11 = eps0 + g11 * g11 + g12 * g12
+    a12 = g11 * g21 + g12 * g22
+    a22 = eps0 + g21 * g21 + g22 * g22
+    det = a11 * a22 - a12 * a12
+    yk = (a22 * wk - a12 * wh) / det
+    yh = (a11 * wh - a12 * wk) / det
+    uek, ueh = g11 * yk + g21 * yh, g12 * yk + g22 * yh
+    u0k, u0h = eps0 * yk, eps0 * yh
+    ss = sk * sk + sh * sh
+    norm_s = math.sqrt(ss)
+    if norm_s > s_thr:
+        gain = (norm_s * (ebar_f + ebar_g * math.sqrt(uek * uek + ueh * ueh))
+                + abs(sk * u0k + sh * u0h)) / (delta0 * ss)
+        uck, uch = sk * gain, sh * gain
+    else:
+        uck = 0.0
+        uch = 0.0
+    rawk, rawh = uek + uck, ueh + uch
+    uk = min(1.0, max(-1.0, rawk))
+    uh = min(1.0, max(-1.0, rawh))
+    saturated = uk != rawk or uh != rawh
+    if lead > 0.0:
+        if prev[0] > 0.0:
+            pk, ph = prev[1], prev[2]
+        else:
+            pk, ph = uk, uh
+        prev[0], prev[1], prev[2] = 1.0, uk, uh
+        rate = lead / dt
+        uk = min(1.0, max(-1.0, uk + rate * (uk - pk)))
+        uh = min(1.0, max(-1.0, uh + rate * (uh - ph)))
+    if not (freeze > 0.0 and saturated):
+        kf, kg = dt * eta_f, dt * eta_g
+        coef = (kf * sk, kf * sh, kg * sk * uek, kg * sk * ueh, kg * sh * uek, kg * sh * ueh)
+        for row in range(6):
+            cr = coef[row]
+            for i in range(n):
+                theta[row, i] -= cr * psi[i]
+    out[0], out[1], out[2], out[3] = uk, uh, sk, sh
+    out[4], out[5], out[6], out[7] = uek, ueh, uck, uch
+    out[8], out[9], out[10], out[11], out[12], out[13] = f1, f2, g11, g12, g21, g22
+
+
+if os.environ.get("FES_MUJOCO_JIT", "1") == "0":
+    REASON = "FES_MUJOCO_JIT=0"
+else:
+    try:
+        import numba
+    except ImportError:  # the plain path stays
+        pass
+    else:
+        KERNEL = numba.njit(cache=True, fastmath=False)(_afsmc_step)
+        REASON = f"numba {numba.__version__}"
