@@ -17,11 +17,15 @@ RESULT_VERSION = 1  # bump when a field's name or meaning changes
 def versions() -> dict[str, str]:
     """Versions of the packages a result depends on, and Python's."""
     out = {"python": platform.python_version(), "result_format": str(RESULT_VERSION)}
-    for dist in ("fes-mujoco", "mujoco", "numpy", "scipy", "dm-control", "rerun-sdk"):
+    for dist in ("fes-mujoco", "mujoco", "numpy", "scipy", "dm-control", "rerun-sdk", "casadi",
+                 "numba"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[dist] = "not installed"
+    from controllers import _jit
+
+    out["afsmc_step"] = "plain Python" if _jit.KERNEL is None else f"compiled ({_jit.REASON})"
     return out
 
 
