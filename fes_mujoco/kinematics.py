@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import mujoco
 import numpy as np
@@ -26,8 +27,14 @@ class GeomShape:
     rgba: tuple[float, float, float, float]
 
 
+@lru_cache(maxsize=8)
+def _display_model(subject: Subject) -> mujoco.MjModel:
+    """The subject's leg with the pelvis on its slides, compiled once per subject."""
+    return build_model(subject, root=ROOT_SLIDING)
+
+
 def leg_shapes(subject: Subject) -> list[GeomShape]:
-    m = build_model(subject, root=ROOT_SLIDING)
+    m = _display_model(subject)
     out = []
     for g in range(m.ngeom):
         body = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g])
@@ -42,7 +49,7 @@ def leg_shapes(subject: Subject) -> list[GeomShape]:
 def body_poses(subject: Subject, trace: Trace) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{body: (world positions (n, 3), quaternions (n, 4) as x, y, z, w)} at each trace step,
     from the joint angles and the hip path."""
-    m = build_model(subject, root=ROOT_SLIDING)
+    m = _display_model(subject)
     d = mujoco.MjData(m)
     pelvis0 = m.body("pelvis").pos.copy()
     adr = {j: m.jnt_qposadr[m.joint(j).id] for j in ("rootx", "rootz", "knee", "hip")}
