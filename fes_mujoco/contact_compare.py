@@ -181,7 +181,9 @@ def reference_clearance(plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 100.0 * idx / n, out[:, 0], out[:, 1]
 
 
-MAX_ONSETS_PER_STRIDE = 1.5  # more, and the foot chatters: there is no one heel strike to time
+# outside this many contact onsets per stride there is no one heel strike per stride to time:
+# more, and the foot chatters; fewer, and it stays on (or off) the floor for whole strides
+ONSETS_PER_STRIDE = (0.5, 1.5)
 
 
 def target_checks(default: dict, replayed: dict) -> list[dict]:
@@ -191,9 +193,9 @@ def target_checks(default: dict, replayed: dict) -> list[dict]:
         v = default.get(key)
         ok = v is not None and (abs(v) <= limit if kind == "abs" else
                                 v >= limit if kind == "min" else v <= limit)
-        if key in ("heel_strike_pct_error", "toe_off_pct_error") and onsets > \
-                MAX_ONSETS_PER_STRIDE:
-            ok = False  # a mean over chattering contacts is not a gait event
+        if key in ("heel_strike_pct_error", "toe_off_pct_error") and not (
+                ONSETS_PER_STRIDE[0] <= onsets <= ONSETS_PER_STRIDE[1]):
+            ok = False  # a mean over chattering or missing contacts is not a gait event
         out.append({"name": key, "value": v, "limit": limit, "kind": kind, "passed": ok})
     lim = TRACKING_FACTOR * replayed["mae_mean_deg"]
     v = default["mae_mean_deg"]
@@ -290,9 +292,10 @@ def comparison_markdown(doc: dict, figures: list[str]) -> str:
             vals.append(_f(100 * v if key == "saturation_fraction" and v is not None else v))
         lines.append(f"| {label} | " + " | ".join(vals) + " |")
     rec = doc["plants"]["contact"]["metrics"]
-    lines += ["", "Heel strike and toe off are circular means of the vertical GRF crossing 2 % BW; "
-              f"with more than {MAX_ONSETS_PER_STRIDE} contact onsets per stride the foot "
-              "chatters and their targets count as failed.", "",
+    lines += ["", "Heel strike and toe off are circular means of the vertical GRF crossing 2 % BW "
+              "(off below 1 %, spells under 20 ms merged); outside "
+              f"{ONSETS_PER_STRIDE[0]}-{ONSETS_PER_STRIDE[1]} contact onsets per stride there is "
+              "no one heel strike per stride and their targets count as failed.", "",
               f"Recorded: heel strike {_f(rec.get('recorded_heel_strike_pct'))} %, toe off "
               f"{_f(rec.get('recorded_toe_off_pct'))} %, peak "
               f"{_f(rec.get('grf_recorded_peak_z_bw'))} BW.", "",

@@ -27,9 +27,18 @@ from .subject import Subject
 CONTROLLERS = ("afsmc", "afsmc_paper")
 MEMBERSHIPS = 3  # Gaussian memberships per state input
 PARTITION_MARGIN = 0.2  # of the reference's range, on each side
-# Departures from the paper's values (why: docs/decisions.md)
-AFSMC_TUNED = dict(eta_f=3e5, eta_g=1e3, boundary_layer=185.0 / 80.0, lead_s=0.05,
-                   freeze_when_saturated=True)
+# Departures from the paper's values (why: docs/decisions.md); the boundary layer follows
+# from the gains by Slotine's balance condition (see boundary_layer)
+AFSMC_TUNED = dict(eta_f=3e5, eta_g=1e3, lead_s=0.05, freeze_when_saturated=True)
+
+
+def boundary_layer(config: AfsmcConfig) -> float:
+    """phi (rad/s) such that inside the layer the sliding variable decays at lambda:
+    K0 + K1/phi = lambda (Slotine & Li's balance condition, K0's linear term counted)."""
+    if not config.lam > config.k0:
+        raise ValueError(f"the boundary layer needs lambda > K0, got {config.lam} and "
+                         f"{config.k0}")
+    return config.k1 / (config.lam - config.k0)
 
 
 def nominal_subject(subject: Subject) -> Subject:
@@ -79,6 +88,7 @@ def controller_config(name: str, plant: Plant, g_prior_scale: float = 1.0,
         prior = g_prior_scale * input_gain_prior(plant)
         config = replace(config, g_prior=tuple(tuple(float(x) for x in row) for row in prior),
                          **AFSMC_TUNED)
+        config = replace(config, boundary_layer=boundary_layer(config))
     return replace(config, **overrides) if overrides else config
 
 

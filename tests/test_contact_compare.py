@@ -124,3 +124,6 @@ def test_chattering_contact_fails_the_event_targets():
     assert not names["heel_strike_pct_error"] and not names["toe_off_pct_error"]
     names = {c["name"]: c["passed"] for c in target_checks({**clean, **base}, base)}
     assert names["heel_strike_pct_error"] and names["toe_off_pct_error"]
+    stuck = {**clean, "contact_onsets_per_stride": 0.2, **base}  # the foot never lifts
+    names = {c["name"]: c["passed"] for c in target_checks(stuck, base)}
+    assert not names["heel_strike_pct_error"] and not names["toe_off_pct_error"]
