@@ -136,6 +136,13 @@ class Afsmc:
         self._prev = np.zeros(3)
         self._psi = np.empty(self.n_rules)
         self._out = np.empty(14)
+        try:  # compile (or load from numba's cache) now, on copies, outside any timed loop
+            self._kernel(self._theta.copy(), self._centres, self._iw, (0.0, 0.0, 0.0, 0.0),
+                         (0.0,) * 6, self._p, self._prev.copy(), self._psi, self._out)
+        except Exception as exc:  # noqa: BLE001 - any failure falls back to the plain step
+            _jit.REASON = f"compiled step failed ({type(exc).__name__}); plain step used"
+            _jit.KERNEL = None
+            self._kernel = None
 
     def _switch(self, s: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer

@@ -154,3 +154,17 @@ def test_without_numba_the_plain_path_runs():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "numba not installed" in out.stdout
+
+
+def test_a_failing_compiled_step_falls_back_to_the_plain_one(monkeypatch):
+    from controllers import _jit
+
+    def broken(*args):
+        raise RuntimeError("no")
+
+    monkeypatch.setattr(_jit, "KERNEL", broken)
+    monkeypatch.setattr(_jit, "REASON", "test")
+    ctrl = Afsmc(PART)
+    assert ctrl._kernel is None and "plain step used" in _jit.REASON
+    u = ctrl.step(0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0.0, 0.0), (0.0, 0.0)))
+    assert len(u) == 2 and all(np.isfinite(u))
