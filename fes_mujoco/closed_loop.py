@@ -56,7 +56,6 @@ class Trace:
     """Controller internals per step (for AFSMC: s, u_eq, u_c (n, 2); theta norms (n,))."""
     stop: dict | None = None
     """None, or {"t": s, "signal": what went wrong} when the run stopped early."""
-    planned_steps: int = 0
 
     @property
     def completed(self) -> bool:
@@ -75,7 +74,7 @@ class Trace:
         return Trace(**out)
 
 
-def _internals(controller) -> bool:
+def _has_internals(controller) -> bool:
     """Whether the controller exposes AFSMC internals (s, u_eq, u_c, theta) to log."""
     st = getattr(controller, "state", None)
     return st is not None and hasattr(st, "s") and hasattr(st, "theta_f")
@@ -104,7 +103,7 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     point_rows: list = []
     internal_rows: list[tuple] = []
     footed = hasattr(plant, "foot_contacts")
-    has_internals = _internals(controller)
+    has_internals = _has_internals(controller)
     warnings = plant.warnings if hasattr(plant, "warnings") else None
     stop = None
     r, muscles, isfinite = plant.ref, plant.muscles, math.isfinite
@@ -166,4 +165,4 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     qd = a[:, [2, 4]]
     return Trace(a[:, 0], q, qd, a[:, 5:7], np.array(u_rows, dtype=float).reshape(m, 2),
                  a[:, 7:11], a[:, 11:17], a[:, 17:19], a[:, 19:21], a[:, 21:23], a[:, 23:27],
-                 a[:, 27:29], a[:, 29], contacts, internals, stop, n)
+                 a[:, 27:29], a[:, 29], contacts, internals, stop)

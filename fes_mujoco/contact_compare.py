@@ -12,6 +12,8 @@ from dataclasses import replace
 import numpy as np
 
 from .closed_loop import Trace
+from .plants import FOOTED_PLANTS
+from .report import fmt as _f
 
 CONTACT_THRESHOLD_BW = 0.02  # vertical GRF above 2 % of body weight counts as foot contact
 MIN_SPELL_S = 0.02  # contact or swing spells shorter than this are merged (debounce)
@@ -147,7 +149,6 @@ def sensitivity_settings(subject, contact):
 
 
 PLANTS = ("replayed_grf", "contact", "contact_imposed")
-FOOTED = ("contact", "contact_imposed")
 # SPEC 4.4 / issue targets for the default compliant contact
 TARGETS = (("heel_strike_pct_error", 3.0, "abs"), ("toe_off_pct_error", 3.0, "abs"),
            ("grf_corr_z", 0.9, "min"), ("grf_rms_diff_z_bw", 0.15, "max"),
@@ -229,7 +230,7 @@ def compare_contact(out, strides: int = 5, seed: int = 0, controller: str = "afs
                               strides=strides), subject, template, progress)
         runs[plant] = run
         metrics = dict(run.result["metrics"])
-        if plant not in FOOTED:  # the replayed plant's "foot" GRF is the recording's own
+        if plant not in FOOTED_PLANTS:  # the replayed plant's "foot" GRF is the recording's own
             metrics.update(grf_comparison(run.trace, bw, stride, to_pct))
         entry = {"completed": run.result["completed"], "stop": run.result["stop"],
                  "metrics": metrics}
@@ -259,10 +260,6 @@ def compare_contact(out, strides: int = 5, seed: int = 0, controller: str = "afs
         figs = comparison_figures(runs, stride, bw, out, (phase, heel, toe))
     (out / "comparison.md").write_text(comparison_markdown(doc, figs))
     return (0 if doc["all_passed"] else 1), doc
-
-
-def _f(x, digits=2):
-    return "n/a" if x is None else f"{x:.{digits}f}"
 
 
 ROWS = (("mean MAE (deg)", "mae_mean_deg"), ("knee MAE (deg)", "mae_knee_deg"),

@@ -14,16 +14,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .closed_loop import Trace  # noqa: E402
-from .muscles import MUSCLES  # noqa: E402
+from .muscles import MUSCLES, split_stimulations  # noqa: E402
 
 COLOURS = {"reference": "black", "actual": "tab:red", "flexor": "tab:blue",
            "extensor": "tab:orange"}
-
-
-def _stimulation(u: np.ndarray) -> np.ndarray:
-    """(n, 4) muscle stimulation from the joint commands (SPEC 3 split)."""
-    return np.column_stack([np.clip(u[:, 0], 0, 1), np.clip(-u[:, 0], 0, 1),
-                            np.clip(u[:, 1], 0, 1), np.clip(-u[:, 1], 0, 1)])
 
 
 def run_figure(trace: Trace, title: str, path: Path, body_weight_n: float) -> Path:
@@ -37,7 +31,7 @@ def run_figure(trace: Trace, title: str, path: Path, body_weight_n: float) -> Pa
                      label="actual")
         ax[row].set_ylabel(f"{joint} flexion (deg)")
         ax[row].legend(loc="upper right", fontsize=8)
-    stim = _stimulation(np.nan_to_num(trace.u))
+    stim = split_stimulations(np.nan_to_num(trace.u))
     for row, j in ((2, 0), (3, 2)):
         joint = MUSCLES[j].split("_")[0]
         ax[row].plot(t, stim[:, j], color=COLOURS["flexor"], lw=0.8, label=f"{joint} flexor")
@@ -82,7 +76,7 @@ def stride_average_figure(trace: Trace, stride_time: float, title: str, path: Pa
         rows = [np.interp(x, phase[stride == k] - k, y[stride == k]) for k in complete]
         return np.array(rows)
 
-    stim = _stimulation(np.nan_to_num(trace.u))
+    stim = split_stimulations(np.nan_to_num(trace.u))
     fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for j, joint in enumerate(("knee", "hip")):
         for y, lab, col in ((trace.q_ref[:, j], "reference", COLOURS["reference"]),
@@ -138,7 +132,7 @@ def comparison_figures(runs: dict, stride_time: float, body_weight_n: float, out
     fig, ax = plt.subplots(len(runs), 2, figsize=(11, 3 * len(runs)), sharex=True, sharey=True,
                            squeeze=False)
     for row, (name, run) in enumerate(runs.items()):
-        stim = _stimulation(np.nan_to_num(run.trace.u))
+        stim = split_stimulations(np.nan_to_num(run.trace.u))
         for col, joint in enumerate(("knee", "hip")):
             for i, lab, c in ((2 * col, "flexor", COLOURS["flexor"]),
                               (2 * col + 1, "extensor", COLOURS["extensor"])):

@@ -93,6 +93,16 @@ def muscle_parameters(mass_kg: float, height_m: float, fes_strength: float) -> M
 # ---------------------------------------------------------------- reference implementation
 
 
+def split_stimulations(u):
+    """(n, 4) muscle stimulations (MUSCLES order) from (n, 2) joint commands: the array form of
+    ``split_stimulation``."""
+    import numpy as np
+
+    u = np.asarray(u, dtype=float)
+    return np.column_stack([np.clip(u[:, 0], 0, 1), np.clip(-u[:, 0], 0, 1),
+                            np.clip(u[:, 1], 0, 1), np.clip(-u[:, 1], 0, 1)])
+
+
 def split_stimulation(u: float) -> tuple[float, float]:
     """Section 5: (flexor, extensor) stimulation from a joint command u; each in [0, 1]."""
     return min(max(u, 0.0), 1.0), min(max(-u, 0.0), 1.0)

@@ -24,6 +24,7 @@ from .subject import Subject, default_subject
 
 PLANTS = ("replayed_grf", "contact", "contact_imposed", "analytic")
 MUJOCO_PLANTS = ("replayed_grf", "contact", "contact_imposed")
+FOOTED_PLANTS = ("contact", "contact_imposed")  # plants whose GRF emerges from foot contact
 GRAVITY = 9.81  # m/s²
 
 
@@ -200,6 +201,7 @@ class MujocoPlant(Plant):
         self._torque = np.zeros(3)
         self._point = np.zeros(3)
         self._warning_counts = self.data.warning.number  # a live view of data.warning
+
     def knee_angle(self) -> float:
         return float(self.data.qpos[self._qk])
 

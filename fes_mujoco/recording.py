@@ -30,7 +30,7 @@ import rerun.blueprint as rrb
 
 from .closed_loop import Trace
 from .kinematics import body_poses, leg_shapes
-from .muscles import MUSCLES
+from .muscles import MUSCLES, split_stimulations
 
 APPLICATION_ID = "fes_mujoco"
 GRF_ARROW_M_PER_BW = 0.5  # arrow length per body weight in the 3D view
@@ -95,8 +95,7 @@ class Recorder:
             self._series(f"joints/{joint}/actual", deg(trace.q[:, j]), idx)
             self._series(f"joints/{joint}/error", deg(trace.q_ref[:, j] - trace.q[:, j]), idx)
         u = trace.u
-        stim = np.column_stack([np.clip(u[:, 0], 0, 1), np.clip(-u[:, 0], 0, 1),
-                                np.clip(u[:, 1], 0, 1), np.clip(-u[:, 1], 0, 1)])
+        stim = split_stimulations(u)
         for m, name in enumerate(MUSCLES):
             self._series(f"muscles/{name}/stimulation", stim[:, m], idx)
             self._series(f"muscles/{name}/activation", trace.act[:, m], idx)

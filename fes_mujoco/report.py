@@ -5,7 +5,8 @@ from __future__ import annotations
 from .targets import Check, paper_row
 
 
-def _f(x, digits=2) -> str:
+def fmt(x, digits=2) -> str:
+    """A number for a table: fixed digits, "n/a" for missing."""
     return "n/a" if x is None else f"{x:.{digits}f}"
 
 
@@ -22,11 +23,11 @@ def table1(results: list[dict], plant: str) -> list[str]:
         stop = "" if r["completed"] else f" **stopped at {r['stop']['t']:.3f} s**"
         lines.append(
             f"| {r['controller']} | {r['scenario']} | ours ({r['strides']} strides){stop} | "
-            f"{_f(m.get('mae_knee_deg'))} ± {_f(m.get('sd_knee_deg'))} | "
-            f"{_f(m.get('mae_hip_deg'))} ± {_f(m.get('sd_hip_deg'))} | "
-            f"{_f(m.get('mae_mean_deg'))} | {_f(m.get('max_knee_deg'))} | "
-            f"{_f(m.get('max_hip_deg'))} | {_f(m.get('atma_pct'))} | "
-            f"{_f(m.get('convergence_s'), 3)} |")
+            f"{fmt(m.get('mae_knee_deg'))} ± {fmt(m.get('sd_knee_deg'))} | "
+            f"{fmt(m.get('mae_hip_deg'))} ± {fmt(m.get('sd_hip_deg'))} | "
+            f"{fmt(m.get('mae_mean_deg'))} | {fmt(m.get('max_knee_deg'))} | "
+            f"{fmt(m.get('max_hip_deg'))} | {fmt(m.get('atma_pct'))} | "
+            f"{fmt(m.get('convergence_s'), 3)} |")
         row = paper_row(r["controller"], r["scenario"])
         if row is not None:
             lines.append(f"| | | paper | {row[0]:.2f} ± {row[1]:.2f} | {row[2]:.2f} ± "
@@ -50,8 +51,8 @@ def diagnostics(results: list[dict]) -> list[str]:
             f"| {r['controller']} | {r['plant']} | {r['scenario']} | "
             f"{100 * m['saturation_fraction']:.1f} | {sw[0]:.0f}, {sw[1]:.0f} | "
             f"{co[0]:.1f}, {co[1]:.1f} | {', '.join(f'{a:.1f}' for a in act)} | "
-            f"{_f(m.get('first_stride_mae_knee_deg'))}, {_f(m.get('first_stride_mae_hip_deg'))} "
-            f"| {_f(m.get('steady_mae_knee_deg'))}, {_f(m.get('steady_mae_hip_deg'))} |")
+            f"{fmt(m.get('first_stride_mae_knee_deg'))}, {fmt(m.get('first_stride_mae_hip_deg'))} "
+            f"| {fmt(m.get('steady_mae_knee_deg'))}, {fmt(m.get('steady_mae_hip_deg'))} |")
     return lines + [""]
 
 
@@ -61,7 +62,7 @@ def check_lines(found: list[Check]) -> list[str]:
         if c.name.endswith("run completed") and c.passed:
             continue
         mark = "pass" if c.passed else "**FAIL**"
-        lines.append(f"| {c.name} | {_f(c.value, 3)} {c.unit} | {c.limit:.3f} {c.unit} | "
+        lines.append(f"| {c.name} | {fmt(c.value, 3)} {c.unit} | {c.limit:.3f} {c.unit} | "
                      f"{mark} |")
     done = sum(c.name.endswith("run completed") and c.passed for c in found)
     runs = sum(c.name.endswith("run completed") for c in found)
@@ -75,11 +76,11 @@ def ablation_lines(rows: list[dict]) -> list[str]:
         m = r["metrics"]
         co = m.get("coactivation_pct", [None, None])
         stop = "" if r["completed"] else " (stopped)"
-        lines.append(f"| {r['label']}{stop} | {_f(m.get('mae_knee_deg'))} | "
-                     f"{_f(m.get('mae_hip_deg'))} | {_f(m.get('mae_mean_deg'))} | "
-                     f"{_f(m.get('max_knee_deg'))} | {_f(m.get('max_hip_deg'))} | "
-                     f"{_f(m.get('atma_pct'))} | {_f(100 * m.get('saturation_fraction', 0), 1)}"
-                     f" | {_f(co[0], 1)}, {_f(co[1], 1)} |")
+        lines.append(f"| {r['label']}{stop} | {fmt(m.get('mae_knee_deg'))} | "
+                     f"{fmt(m.get('mae_hip_deg'))} | {fmt(m.get('mae_mean_deg'))} | "
+                     f"{fmt(m.get('max_knee_deg'))} | {fmt(m.get('max_hip_deg'))} | "
+                     f"{fmt(m.get('atma_pct'))} | {fmt(100 * m.get('saturation_fraction', 0), 1)}"
+                     f" | {fmt(co[0], 1)}, {fmt(co[1], 1)} |")
     return lines + [""]
 
 

@@ -29,8 +29,15 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
+def json_safe(x):
+    """x with every non-finite float replaced by None (JSON has no NaN), recursively."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def tracking_metrics(trace: Trace, stride_time: float) -> dict:
@@ -46,7 +53,7 @@ def tracking_metrics(trace: Trace, stride_time: float) -> dict:
         "max_knee_deg": metrics.max_deg(e[:, 0]), "max_hip_deg": metrics.max_deg(e[:, 1]),
         "rmse_knee_deg": metrics.rmse_deg(e[:, 0]), "rmse_hip_deg": metrics.rmse_deg(e[:, 1]),
         "atma_pct": metrics.atma_pct(trace.act),
-        "convergence_s": _finite(metrics.convergence_s(t, e, stride_time)),
+        "convergence_s": json_safe(metrics.convergence_s(t, e, stride_time)),
     }
     out["mae_mean_deg"] = 0.5 * (out["mae_knee_deg"] + out["mae_hip_deg"])
     u = trace.u

@@ -12,12 +12,11 @@ from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
 from .model import ContactConfig
 from .optimal_setup import OPTIMAL, make_optimal
-from .plants import GRAVITY, PLANTS, Plant, PlantConfig, make_plant
+from .plants import FOOTED_PLANTS, GRAVITY, PLANTS, Plant, PlantConfig, make_plant
 from .results import tracking_metrics, versions
 from .scenarios import SCENARIOS, make_scenario
 from .subject import Subject, default_subject
 
-FOOTED_PLANTS = ("contact", "contact_imposed")
 ALL_CONTROLLERS = CONTROLLERS + tuple(OPTIMAL)
 
 

@@ -15,6 +15,7 @@ from .optimal_setup import OPTIMAL
 from .plants import GRAVITY
 from .recording import recording_id
 from .report import markdown
+from .results import json_safe
 from .runner import RunSpec, execute
 from .scenarios import SCENARIOS, STRIDES
 from .targets import TARGET_CONTROLLER, checks
@@ -182,15 +183,5 @@ def capacity_notes(subject, template) -> list[str]:
 def write_json(path: Path, doc) -> None:
     """Write atomically (temp file, then rename); non-finite floats become null."""
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(_finite(doc), indent=1, allow_nan=False))
+    tmp.write_text(json.dumps(json_safe(doc), indent=1, allow_nan=False))
     tmp.replace(path)
-
-
-def _finite(x):
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
