@@ -116,7 +116,7 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
         force, cop, points = plant.foot_state()
         rows.append((plant.time, *x, *ref[0], *muscles.act, *plant.torques,
                      *plant.external_torque, *force, r.grf_x[k], r.grf_z[k],
-                     *muscles.params.fatigue, *plant.hip_world(), cop))
+                     *muscles.fatigue, *plant.hip_world(), cop))
         if footed:
             point_rows.append(points)
         if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):

@@ -11,7 +11,7 @@ reference functions to 1e-12.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 MUSCLES = ("knee_flexor", "knee_extensor", "hip_flexor", "hip_extensor")
 JOINTS = ("knee", "hip")
@@ -179,75 +179,128 @@ def joint_torques(p: MuscleParameters, act, x, xd) -> tuple[float, float]:
 
 # ---------------------------------------------------------------- fast bank
 
+ROW_SIZE = 42
+"""Length of a parameter row: per joint (knee at 0, hip at 17) its flexor c (3), extensor c (3),
+b (4), x0 and d (6); then the four fatigue gains (34), the physics step h (38), exp(-h/tau_deact)
+(39), 1/tau_act (40) and 1/tau_deact (41)."""
+FATIGUE_AT = 34
 
-@dataclass
+
+def parameter_row(p: MuscleParameters, h: float) -> list[float]:
+    """The flat parameter row ``muscle_step`` reads (layout in ROW_SIZE)."""
+    row = []
+    for j in (p.knee, p.hip):
+        row += [*j.flexor_c, *j.extensor_c, *j.b, j.x0, *j.d]
+    row += [*p.fatigue, h, math.exp(-h / p.tau_deact), 1.0 / p.tau_act, 1.0 / p.tau_deact]
+    return [float(x) for x in row]
+
+
+def parameters_from_row(row, tau_act: float, tau_deact: float) -> MuscleParameters:
+    """The MuscleParameters a row holds (the inverse of ``parameter_row``)."""
+    r = [float(x) for x in row]
+
+    def joint(o: int) -> JointMuscles:
+        return JointMuscles(flexor_c=tuple(r[o:o + 3]), extensor_c=tuple(r[o + 3:o + 6]),
+                            b=tuple(r[o + 6:o + 10]), x0=r[o + 10], d=tuple(r[o + 11:o + 17]))
+
+    return MuscleParameters(knee=joint(0), hip=joint(17), tau_act=tau_act, tau_deact=tau_deact,
+                            fatigue=tuple(r[FATIGUE_AT:FATIGUE_AT + 4]))
+
+
+def muscle_step(row, act, u_knee, u_hip, xk, xdk, xh, xdh, out) -> None:
+    """One physics step of all four muscles and both joints' passive tissue, in place.
+
+    Writes the six actuator torques (four muscles, then knee and hip passive torque -tau_r) from
+    the activations ``act`` at the start of the step into ``out``, then advances ``act`` over h
+    with the stimulation held (exact zero-order-hold solution). Plain indexing only, so the same
+    function runs on lists in Python and compiled on arrays (``compiled_loop``)."""
+    for j in range(2):
+        o = 17 * j
+        if j == 0:
+            xx, xd = xk, xdk
+        else:
+            xx, xd = xh, xdh
+        b1, b2, b3, b4 = row[o + 6], row[o + 7], row[o + 8], row[o + 9]
+        fl = row[o] * xx * xx + row[o + 1] * xx + row[o + 2]
+        ex = row[o + 3] * xx * xx + row[o + 4] * xx + row[o + 5]
+        if fl < 0.0:
+            fl = 0.0
+        if ex < 0.0:
+            ex = 0.0
+        if xd < (1.0 - b1) / b2:
+            gf = b1
+        elif xd < 1.0 / b2:
+            gf = 1.0 - b2 * xd
+        else:
+            gf = 0.0
+        if xd < -1.0 / b3:
+            ge = 0.0
+        elif xd < (b4 - 1.0) / b3:
+            ge = 1.0 + b3 * xd
+        else:
+            ge = b4
+        i = 2 * j
+        out[i] = fl * gf * act[i] * row[FATIGUE_AT + i]
+        out[i + 1] = ex * ge * act[i + 1] * row[FATIGUE_AT + i + 1]
+        out[4 + j] = -(row[o + 11] * (xx - row[o + 10]) + row[o + 12] * xd
+                       + row[o + 13] * math.exp(row[o + 14] * xx)
+                       - row[o + 15] * math.exp(row[o + 16] * xx))
+    h, decay, ia, id_ = row[38], row[39], row[40], row[41]
+    for i in range(4):
+        u = u_knee if i < 2 else u_hip
+        if i % 2 == 1:
+            u = -u
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+        a = act[i]
+        if u >= a:
+            act[i] = u + (a - u) * math.exp(-h * (u * ia + (1.0 - u) * id_))
+        else:
+            act[i] = u + (a - u) * decay
+
+
 class MuscleBank:
-    """Activation state and the fused per-physics-step torque kernel (plain floats).
+    """Activation state and the parameter row of the per-physics-step kernel ``muscle_step``.
 
-    ``step`` returns the six actuator torques (four muscles, then knee and hip passive torque
-    -tau_r) from the activation at the start of the step, then advances the activations over h
-    with the stimulation held (exact zero-order-hold solution).
-    """
+    The row is the truth: scenarios set it per control step (``set_row``); ``params`` gives it
+    back as MuscleParameters."""
 
-    params: MuscleParameters
-    h: float
-    """Physics step, s."""
-    act: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
-    _decay: float = 0.0
-
-    def __post_init__(self) -> None:
-        self.set_parameters(self.params)
+    def __init__(self, params: MuscleParameters, h: float) -> None:
+        self.h = h
+        """Physics step, s."""
+        self.act = [0.0, 0.0, 0.0, 0.0]
+        self._out = [0.0] * 6
+        self.set_parameters(params)
 
     def set_parameters(self, p: MuscleParameters) -> None:
         """Swap parameters (time-varying scenarios, fatigue) without touching activation."""
-        self.params = p
-        k, hp = p.knee, p.hip
-        self._k = (*k.flexor_c, *k.extensor_c, *k.b, k.x0, *k.d)
-        self._h = (*hp.flexor_c, *hp.extensor_c, *hp.b, hp.x0, *hp.d)
-        self._fat = p.fatigue
-        self._decay = math.exp(-self.h / p.tau_deact)
-        self._ia = 1.0 / p.tau_act
-        self._id = 1.0 / p.tau_deact
+        self._tau = (p.tau_act, p.tau_deact)
+        self.set_row(parameter_row(p, self.h))
+        self._params = p
+
+    def set_row(self, row) -> None:
+        """Swap the parameter row (ROW_SIZE floats; h and the time constants must be this
+        bank's)."""
+        self.row = [float(x) for x in row]
+        self._params = None
+
+    @property
+    def params(self) -> MuscleParameters:
+        if self._params is None:
+            self._params = parameters_from_row(self.row, *self._tau)
+        return self._params
+
+    @property
+    def fatigue(self) -> tuple[float, float, float, float]:
+        """Gain per muscle in MUSCLES order, 1 = fresh."""
+        return tuple(self.row[FATIGUE_AT:FATIGUE_AT + 4])
 
     def reset(self, act=(0.0, 0.0, 0.0, 0.0)) -> None:
         self.act = [float(a) for a in act]
 
     def step(self, u_knee: float, u_hip: float, xk: float, xdk: float, xh: float,
              xdh: float) -> tuple[float, float, float, float, float, float]:
-        act = self.act
-        fat = self._fat
-        out = []
-        for (xx, xd, c, i) in ((xk, xdk, self._k, 0), (xh, xdh, self._h, 2)):
-            b1, b2, b3, b4 = c[6], c[7], c[8], c[9]
-            fl = c[0] * xx * xx + c[1] * xx + c[2]
-            ex = c[3] * xx * xx + c[4] * xx + c[5]
-            if fl < 0.0:
-                fl = 0.0
-            if ex < 0.0:
-                ex = 0.0
-            if xd < (1.0 - b1) / b2:
-                gf = b1
-            elif xd < 1.0 / b2:
-                gf = 1.0 - b2 * xd
-            else:
-                gf = 0.0
-            if xd < -1.0 / b3:
-                ge = 0.0
-            elif xd < (b4 - 1.0) / b3:
-                ge = 1.0 + b3 * xd
-            else:
-                ge = b4
-            out.append(fl * gf * act[i] * fat[i])
-            out.append(ex * ge * act[i + 1] * fat[i + 1])
-        for xx, xd, c in ((xk, xdk, self._k), (xh, xdh, self._h)):
-            out.append(-(c[11] * (xx - c[10]) + c[12] * xd + c[13] * math.exp(c[14] * xx)
-                         - c[15] * math.exp(c[16] * xx)))
-        # advance activations (exact for stimulation held over the step)
-        for i, u in enumerate((u_knee, -u_knee, u_hip, -u_hip)):
-            u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
-            a = act[i]
-            if u >= a:
-                act[i] = u + (a - u) * math.exp(-self.h * (u * self._ia + (1.0 - u) * self._id))
-            else:
-                act[i] = u + (a - u) * self._decay
+        """The six actuator torques at the start of the step (see ``muscle_step``), N·m; the
+        activations advance over h."""
+        out = self._out
+        muscle_step(self.row, self.act, u_knee, u_hip, xk, xdk, xh, xdh, out)
         return tuple(out)

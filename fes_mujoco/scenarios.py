@@ -6,15 +6,16 @@ All randomness comes from one ``numpy.random.Generator`` seeded by the run's see
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import butter, lfilter
 
 from . import analytic
 from .muscles import (
-    JointMuscles,
+    FATIGUE_AT,
     MuscleParameters,
+    parameter_row,
     passive_resistance,
     torque_angle,
     torque_velocity_extensor,
@@ -103,7 +104,8 @@ def smooth_variation(rng: np.random.Generator, t: np.ndarray, count: int) -> np.
 
 @dataclass
 class Scenario:
-    """Per-control-step changes to a plant; build with ``make_scenario``."""
+    """Per-control-step changes to a plant, as a schedule built once by ``make_scenario``:
+    ``apply`` sets step i's row on the plant, and the compiled loop reads the same arrays."""
 
     name: str
     noise: np.ndarray
@@ -112,6 +114,10 @@ class Scenario:
     variation: np.ndarray | None = None
     """(n, 24) time_varying factors in [-1, 1]: per joint (knee, hip) its 3 + 3 c's and 6 d's."""
     fatigue: bool = False
+    external: np.ndarray | None = None
+    """(n, 2) joint torque added to the plant (knee, hip), N·m: noise plus disturbance."""
+    muscle_rows: np.ndarray | None = None
+    """(n, ROW_SIZE) muscle parameter row per step (time_varying, fatigue); None: nominal."""
 
     def disturbance(self, t: float) -> float:
         """Hip disturbance torque at t, N·m (flexion positive)."""
@@ -120,28 +126,35 @@ class Scenario:
         return sum(sign * DISTURBANCE_NM for start, length, sign in DISTURBANCES
                    if start <= t < start + length)
 
-    def apply(self, plant: Plant, i: int) -> None:
-        """Set the plant for control step i (time plant.time)."""
-        t = plant.time
-        v = self.noise[i]
-        plant.external_torque = [float(v[0]), float(v[1]) + self.disturbance(t)]
-        p = self.nominal
+    def schedule(self, times, h: float) -> None:
+        """Fill ``external`` and ``muscle_rows`` for control steps at ``times`` (s), physics
+        step h (s)."""
+        ext = self.noise.copy()
+        ext[:, 1] += [self.disturbance(t) for t in times]
+        self.external = ext
+        if self.variation is None and not self.fatigue:
+            self.muscle_rows = None
+            return
+        rows = np.tile(np.array(parameter_row(self.nominal, h)), (len(times), 1))
         if self.variation is not None:
-            p = _vary(p, 1.0 + VARIATION * self.variation[i])
+            f = 1.0 + VARIATION * self.variation
+            for j in range(2):  # c's (6) and d's (6) of each joint, in the row's layout
+                rows[:, 17 * j:17 * j + 6] *= f[:, 12 * j:12 * j + 6]
+                rows[:, 17 * j + 11:17 * j + 17] *= f[:, 12 * j + 6:12 * j + 12]
         if self.fatigue:
-            gain = FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / FATIGUE_TAU_S)
-            p = replace(p, fatigue=(gain,) * 4)
-        if p is not self.nominal or i == 0:
-            plant.muscles.set_parameters(p)
+            gain = [FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / FATIGUE_TAU_S)
+                    for t in times]
+            rows[:, FATIGUE_AT:FATIGUE_AT + 4] = np.asarray(gain)[:, None]
+        self.muscle_rows = rows
 
-
-def _vary(p: MuscleParameters, f: np.ndarray) -> MuscleParameters:
-    """Scale each joint's 3 + 3 c's and 6 d's by the factors f (12 per joint, knee first)."""
-    def joint(j: JointMuscles, g) -> JointMuscles:
-        return replace(j, flexor_c=tuple(c * x for c, x in zip(j.flexor_c, g[0:3], strict=True)),
-                       extensor_c=tuple(c * x for c, x in zip(j.extensor_c, g[3:6], strict=True)),
-                       d=tuple(d * x for d, x in zip(j.d, g[6:12], strict=True)))
-    return replace(p, knee=joint(p.knee, f[:12]), hip=joint(p.hip, f[12:]))
+    def apply(self, plant: Plant, i: int) -> None:
+        """Set the plant for control step i."""
+        e = self.external[i]
+        plant.external_torque = [float(e[0]), float(e[1])]
+        if self.muscle_rows is not None:
+            plant.muscles.set_row(self.muscle_rows[i])
+        elif i == 0:
+            plant.muscles.set_parameters(self.nominal)
 
 
 def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None,
@@ -161,4 +174,7 @@ def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None
     if not noise_on:
         noise = np.zeros_like(noise)
     variation = smooth_variation(rng, np.arange(n) * dt, 24) if name == "time_varying" else None
-    return Scenario(name, noise, plant.muscles.params, variation, name == "fatigue"), n
+    scenario = Scenario(name, noise, plant.muscles.params, variation, name == "fatigue")
+    # step i starts at physics step i * substeps, at the time the plant itself keeps
+    scenario.schedule([(i * plant.n_substeps) * plant.dt for i in range(n)], plant.dt)
+    return scenario, n
