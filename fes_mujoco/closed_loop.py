@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from .plants import Plant
+from .plants import FOOTED_PLANTS, Plant
 
 PROGRESS_EVERY = 500  # control steps between progress callbacks
 
@@ -102,7 +102,7 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     u_rows: list[tuple] = []
     point_rows: list = []
     internal_rows: list[tuple] = []
-    footed = hasattr(plant, "foot_contacts")
+    footed = plant.name in FOOTED_PLANTS
     has_internals = _has_internals(controller)
     warnings = plant.warnings if hasattr(plant, "warnings") else None
     stop = None
@@ -149,13 +149,7 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     if progress is not None:
         progress(m, n)
     a = np.array(rows, dtype=float).reshape(m, 30)
-    contacts = None
-    if footed:
-        contacts = np.full((m, 2, 4), np.nan)
-        for i, points in enumerate(point_rows):
-            for c, point in enumerate(points):
-                if point is not None:
-                    contacts[i, c] = point
+    contacts = np.array(point_rows).reshape(m, 2, 4) if footed else None
     internals = {}
     if has_internals:
         b = np.array(internal_rows, dtype=float).reshape(m, 8)

@@ -188,9 +188,33 @@ def build_spec(subject: Subject, *, root: str = ROOT_SLIDING, timestep: float = 
         spec.joint("rootx").armature = ROOT_ARMATURE
         if imposed_z:
             spec.joint("rootz").armature = ROOT_ARMATURE
+        add_foot_sensors(spec)
     else:
         raise ValueError(f"unknown root layout {root!r}; expected 'fixed' or 'sliding'")
     return spec
+
+
+FOOT_POINTS = ("heel", "toe")
+CONTACT_SENSOR_DATA = (0, 1, 3, 4, 5, 6)
+"""mjtConDataField bits a foot sensor reports: found, force, dist, pos, normal, tangent."""
+CONTACT_SENSOR_DIM = 14
+"""Floats per foot sensor, in MuJoCo's order: found (0), force in the contact frame (1-3),
+distance (4, negative = penetration), position (5-7), normal (8-10), first tangent (11-13)."""
+
+
+def add_foot_sensors(spec: mujoco.MjSpec) -> None:
+    """A MuJoCo contact sensor per foot point (heel, toe) against the floor, so a plant reads
+    its contacts from ``sensordata`` (and compiled code can too) instead of walking
+    ``data.contact``. The normal points from the foot into the floor."""
+    for name in FOOT_POINTS:
+        s = spec.add_sensor()
+        s.name = f"{name}_contact"
+        s.type = mujoco.mjtSensor.mjSENS_CONTACT
+        s.objtype, s.objname = mujoco.mjtObj.mjOBJ_GEOM, name
+        s.reftype, s.refname = mujoco.mjtObj.mjOBJ_GEOM, "floor"
+        s.intprm[0] = sum(1 << bit for bit in CONTACT_SENSOR_DATA)
+        s.intprm[1] = 0  # no reduction: a sphere on a plane has at most one contact
+        s.intprm[2] = 1  # one contact per sensor
 
 
 def build_model(subject: Subject, **kwargs) -> mujoco.MjModel:

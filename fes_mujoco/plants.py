@@ -17,7 +17,14 @@ import numpy as np
 
 from . import analytic
 from .gait import GaitTemplate, load_template
-from .model import ROOT_FIXED, ROOT_SLIDING, ContactConfig, build_model, leg_geometry
+from .model import (
+    FOOT_POINTS,
+    ROOT_FIXED,
+    ROOT_SLIDING,
+    ContactConfig,
+    build_model,
+    leg_geometry,
+)
 from .muscles import MUSCLES, MuscleBank, MuscleParameters, muscle_parameters
 from .reference import ReferenceTable
 from .subject import Subject, default_subject
@@ -67,6 +74,35 @@ def substeps(control_dt: float, physics_dt: float) -> int:
         raise ValueError(f"control period {control_dt} s is not an integer multiple of the "
                          f"physics timestep {physics_dt} s")
     return n
+
+
+def foot_from_sensors(sd, adr, hip_x, points) -> tuple[float, float, float]:
+    """(fx, fz, cop) on the foot from the heel and toe contact sensors at sensordata offsets
+    ``adr`` (layout in model.CONTACT_SENSOR_DIM), N and m relative to ``hip_x``; fills
+    ``points`` (2, 4) with each point's (x, y, z, depth) or nan. Plain indexing, so it also
+    runs compiled. A sensor's force is the foot's on the floor in the contact frame (normal,
+    tangent, normal x tangent): the floor's on the foot is its negative in the world."""
+    fx = fz = xz = 0.0
+    for g in range(2):
+        a = adr[g]
+        if sd[a] > 0.0:
+            f0, f1, f2 = sd[a + 1], sd[a + 2], sd[a + 3]
+            n0, n1, n2 = sd[a + 8], sd[a + 9], sd[a + 10]
+            t0, t1, t2 = sd[a + 11], sd[a + 12], sd[a + 13]
+            b0, b2 = n1 * t2 - n2 * t1, n0 * t1 - n1 * t0
+            wx = -(f0 * n0 + f1 * t0 + f2 * b0)
+            wz = -(f0 * n2 + f1 * t2 + f2 * b2)
+            fx += wx
+            fz += wz
+            xz += sd[a + 5] * wz
+            points[g, 0], points[g, 1], points[g, 2] = sd[a + 5], sd[a + 6], sd[a + 7]
+            depth = -sd[a + 4]
+            points[g, 3] = depth if depth > 0.0 else 0.0
+        else:
+            for c in range(4):
+                points[g, c] = math.nan
+    cop = xz / fz - hip_x if fz > 0.0 else math.nan
+    return fx, fz, cop
 
 
 class Plant:
@@ -292,6 +328,8 @@ class ContactPlant(MujocoPlant):
         self._az = m.actuator("pelvis_z_support").id
         self._pelvis0 = m.body("pelvis").pos.copy()
         self._foot_index = {m.geom("heel").id: 0, m.geom("toe").id: 1}
+        self._sensor_adr = np.array([m.sensor_adr[m.sensor(f"{g}_contact").id]
+                                     for g in FOOT_POINTS])
         total = float(m.body_subtreemass[m.body("pelvis").id])
         self._mass = total
         self._inertia_x = total + float(m.dof_armature[self._vx])
@@ -301,7 +339,6 @@ class ContactPlant(MujocoPlant):
         ws = 2 * math.pi * self.config.support_frequency_hz
         self._support_k = total * ws * ws
         self._support_c = 2 * self.config.support_damping_ratio * total * ws
-        self._cf = np.zeros(6)
 
     def _set_root(self) -> None:
         d, r = self.data, self.ref
@@ -330,38 +367,13 @@ class ContactPlant(MujocoPlant):
         """Vertical force of the pelvis support at the last substep, N."""
         return float(self.data.ctrl[self._az])
 
-    def foot_contacts(self):
-        """[(foot geom index: 0 heel, 1 toe; position (3,); force on the foot in the world (3,);
-        signed distance, m, negative = penetration)] of each foot-floor contact."""
-        m, d = self.model, self.data
-        out = []
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g = self._foot_index.get(c.geom1, self._foot_index.get(c.geom2))
-            if g is None:
-                continue
-            mujoco.mj_contactForce(m, d, i, self._cf)
-            f = c.frame.reshape(3, 3).T @ self._cf[:3]
-            # mj_contactForce gives the force of geom1 on geom2 along a normal that points
-            # from geom1 to geom2: flip it when the foot is geom1.
-            if c.geom1 in self._foot_index:
-                f = -f
-            out.append((g, c.pos.copy(), f, float(c.dist)))
-        return out
-
     def foot_state(self):
-        """(GRF, COP, per foot point (heel, toe): (x, y, z, penetration m) or None)."""
-        contacts = self.foot_contacts()
-        fx = fz = xz = 0.0
-        points = [None, None]
-        for g, p, f, dist in contacts:
-            fx += f[0]
-            fz += f[2]
-            xz += p[0] * f[2]
-            depth = max(0.0, -dist)
-            if points[g] is None or depth > points[g][3]:
-                points[g] = (p[0], p[1], p[2], depth)
-        cop = xz / fz - self.hip_position()[0] if fz > 0.0 else math.nan
+        """(GRF (x, z) on the foot N, COP x relative to the hip m or nan, (2, 4) heel and toe
+        contact point (x, y, z) and penetration depth m, nan rows without contact), from the
+        foot sensors over the last substep."""
+        points = np.empty((2, 4))
+        fx, fz, cop = foot_from_sensors(self.data.sensordata, self._sensor_adr,
+                                        self.hip_position()[0], points)
         return (fx, fz), cop, points
 
     def foot_grf(self) -> tuple[float, float]:

@@ -136,6 +136,49 @@ def test_contact_plant_follows_hip_path_and_touches_floor():
     assert peak > 100.0  # the foot meets the floor in stance
 
 
+def _contacts_by_force(plant):
+    """Oracle for the foot sensors: walk data.contact with mj_contactForce."""
+    m, d = plant.model, plant.data
+    heel, toe = m.geom("heel").id, m.geom("toe").id
+    points = np.full((2, 4), np.nan)
+    force = np.zeros(2)
+    xz = 0.0
+    cf = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        g = {heel: 0, toe: 1}.get(c.geom1, {heel: 0, toe: 1}.get(c.geom2))
+        if g is None:
+            continue
+        mujoco.mj_contactForce(m, d, i, cf)
+        f = c.frame.reshape(3, 3).T @ cf[:3]  # force of geom1 on geom2, world frame
+        if c.geom1 in (heel, toe):
+            f = -f
+        force += f[[0, 2]]
+        xz += c.pos[0] * f[2]
+        points[g] = (*c.pos, max(0.0, -c.dist))
+    return force, xz, points
+
+
+@pytest.mark.parametrize("name", ["contact", "contact_imposed"])
+def test_foot_sensors_equal_the_contact_forces(name):
+    """The foot's GRF, COP and contact points from MuJoCo's contact sensors equal
+    mj_contactForce over data.contact, in stance and in swing."""
+    plant = make_plant(name)
+    u = pseudo_random_stimulation(5, 800)
+    seen = set()
+    for i in range(len(u)):
+        plant.step(*u[i])
+        (fx, fz), cop, points = plant.foot_state()
+        force, xz, expected = _contacts_by_force(plant)
+        np.testing.assert_allclose((fx, fz), force, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(points, expected, rtol=0, atol=1e-12)
+        if fz > 0:
+            assert cop == pytest.approx(xz / fz - plant.hip_position()[0], abs=1e-12)
+        seen.add(tuple(~np.isnan(points[:, 0])))
+    assert (True, False) in seen or (False, True) in seen or (True, True) in seen
+    assert (False, False) in seen
+
+
 @pytest.mark.parametrize("control, physics", [(0.0015, 0.001), (0.0007, 0.0005), (0.0002, 0.0005)])
 def test_control_period_must_be_multiple_of_physics_step(control, physics):
     with pytest.raises(ValueError, match="integer multiple"):
