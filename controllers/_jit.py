@@ -88,8 +88,8 @@ def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out):  # pragma: no co
         uck = 0.0
         uch = 0.0
     rawk, rawh = uek + uck, ueh + uch
-    uk = min(1.0, max(-1.0, rawk))
-    uh = min(1.0, max(-1.0, rawh))
+    uk = min(1.0, max(-1.0, rawk)) if rawk == rawk else rawk
+    uh = min(1.0, max(-1.0, rawh)) if rawh == rawh else rawh
     saturated = uk != rawk or uh != rawh
     if lead > 0.0:
         if prev[0] > 0.0:
@@ -98,8 +98,9 @@ def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out):  # pragma: no co
             pk, ph = uk, uh
         prev[0], prev[1], prev[2] = 1.0, uk, uh
         rate = lead / dt
-        uk = min(1.0, max(-1.0, uk + rate * (uk - pk)))
-        uh = min(1.0, max(-1.0, uh + rate * (uh - ph)))
+        uk, uh = uk + rate * (uk - pk), uh + rate * (uh - ph)
+        uk = min(1.0, max(-1.0, uk)) if uk == uk else uk
+        uh = min(1.0, max(-1.0, uh)) if uh == uh else uh
     if not (freeze > 0.0 and saturated):
         kf, kg = dt * eta_f, dt * eta_g
         coef = (kf * sk, kf * sh, kg * sk * uek, kg * sk * ueh, kg * sh * uek, kg * sh * ueh)

@@ -144,6 +144,22 @@ class Afsmc:
             _jit.KERNEL = None
             self._kernel = None
 
+    def kernel_arrays(self) -> tuple | None:
+        """(theta, centres, iw, p, prev, psi, out): what the compiled step reads and updates in
+        place, for a caller that runs it inside its own compiled loop; None without it. Call
+        ``sync_kernel_state`` after such steps."""
+        if self._kernel is None:
+            return None
+        return (self._theta, self._centres, self._iw, self._p, self._prev, self._psi,
+                self._out)
+
+    def sync_kernel_state(self) -> tuple[float, float]:
+        """Set ``state`` from the compiled step's last output; returns its u."""
+        o, st = self._out.tolist(), self.state
+        st.s, st.u_eq, st.u_c, st.u = (o[2], o[3]), (o[4], o[5]), (o[6], o[7]), (o[0], o[1])
+        st.f_hat, st.g_hat = (o[8], o[9]), (o[10], o[11], o[12], o[13])
+        return (o[0], o[1])
+
     def _switch(self, s: np.ndarray) -> np.ndarray:
         phi = self.config.boundary_layer
         return np.sign(s) if phi is None else np.clip(s / phi, -1.0, 1.0)
@@ -160,10 +176,7 @@ class Afsmc:
             out = self._out
             self._kernel(self._theta, self._centres, self._iw, (xk, xdk, xh, xdh),
                          (rk, rh, rdk, rdh, rddk, rddh), self._p, self._prev, self._psi, out)
-            o = out.tolist()
-            st.s, st.u_eq, st.u_c, st.u = (o[2], o[3]), (o[4], o[5]), (o[6], o[7]), (o[0], o[1])
-            st.f_hat, st.g_hat = (o[8], o[9]), (o[10], o[11], o[12], o[13])
-            return (o[0], o[1])
+            return self.sync_kernel_state()
         lam = c.lam
         ek, eh = rk - xk, rh - xh
         edk, edh = rdk - xdk, rdh - xdh
@@ -198,15 +211,17 @@ class Afsmc:
         else:
             uck = uch = 0.0
         rawk, rawh = uek + uck, ueh + uch  # eq 22
-        uk = min(1.0, max(-1.0, rawk))
-        uh = min(1.0, max(-1.0, rawh))
+        # clipped, but a NaN stays NaN (min/max would turn it into a bound)
+        uk = min(1.0, max(-1.0, rawk)) if rawk == rawk else rawk
+        uh = min(1.0, max(-1.0, rawh)) if rawh == rawh else rawh
         saturated = uk != rawk or uh != rawh
         if c.lead_s > 0.0:  # lead on the achievable (clipped) command
             pk, ph = (uk, uh) if self._u_prev is None else self._u_prev
             self._u_prev = (uk, uh)
             rate = c.lead_s / c.control_dt
-            uk = min(1.0, max(-1.0, uk + rate * (uk - pk)))
-            uh = min(1.0, max(-1.0, uh + rate * (uh - ph)))
+            uk, uh = uk + rate * (uk - pk), uh + rate * (uh - ph)
+            uk = min(1.0, max(-1.0, uk)) if uk == uk else uk
+            uh = min(1.0, max(-1.0, uh)) if uh == uh else uh
         if not (c.freeze_when_saturated and saturated):
             kf, kg = c.control_dt * c.eta_f, c.control_dt * c.eta_g
             self._theta -= np.outer((kf * sk, kf * sh, kg * sk * uek, kg * sk * ueh,

@@ -56,6 +56,8 @@ class Trace:
     """Controller internals per step (for AFSMC: s, u_eq, u_c (n, 2); theta norms (n,))."""
     stop: dict | None = None
     """None, or {"t": s, "signal": what went wrong} when the run stopped early."""
+    loop: str = "python"
+    """Which loop ran: "python" or "compiled" (the same trace either way)."""
 
     @property
     def completed(self) -> bool:
@@ -68,7 +70,7 @@ class Trace:
             v = getattr(self, f.name)
             if isinstance(v, np.ndarray) and v.ndim and len(v) == len(self.t):
                 v = v[rows]
-            elif isinstance(v, dict):
+            elif f.name == "internals":
                 v = {k: a[rows] for k, a in v.items()}
             out[f.name] = v
         return Trace(**out)
@@ -87,17 +89,62 @@ def _norms(st) -> tuple[float, float]:
 
 def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
                     duration: float | None = None, scenario=None,
-                    progress: Callable[[int, int], None] | None = None) -> Trace:
+                    progress: Callable[[int, int], None] | None = None,
+                    compiled: bool | None = None) -> Trace:
     """Step ``controller.step(t, x, ref)`` and the plant for n_steps control periods (or
     ``duration`` s) from the plant's current state; ``scenario.apply(plant, i)`` first each step.
 
-    Rows are gathered as tuples in lists and turned into arrays once at the end (a numpy row
-    write per signal per step costs more than the physics)."""
+    ``compiled`` None: run the whole loop compiled (``compiled_loop``) where it can, else in
+    Python; False: Python; True: compiled or RuntimeError. Both give the same trace."""
     if n_steps is None:
         if duration is None:
             raise ValueError("give n_steps or duration")
         n_steps = int(round(duration / plant.config.control_dt))
-    n = n_steps
+    if compiled is not False:
+        from . import compiled_loop
+
+        if compiled_loop.supports(plant, controller):
+            return _run_compiled(plant, controller, n_steps, scenario, progress)
+        if compiled:
+            raise RuntimeError(f"the compiled loop cannot run {plant.name} with "
+                               f"{type(controller).__name__}: {compiled_loop.REASON}")
+    return _run_python(plant, controller, n_steps, scenario, progress)
+
+
+def _run_compiled(plant, controller, n, scenario, progress) -> Trace:
+    """The compiled loop in chunks of PROGRESS_EVERY steps (progress between chunks)."""
+    from .compiled_loop import STATE_NAMES, CompiledLoop
+
+    loop = CompiledLoop(plant, controller, n, scenario)
+    i, m, stop = 0, n, None
+    while i < n:
+        end = min(n, (i // PROGRESS_EVERY + 1) * PROGRESS_EVERY)
+        code, at, j = loop.run(i, end)
+        if code:
+            m = at + 1
+            t = loop.k * plant.dt
+            if code == 1:
+                stop = {"t": float(t), "signal": f"{STATE_NAMES[j]} not finite"}
+            elif code == 2:
+                stop = {"t": float(t), "signal": "controller output not finite"}
+            break
+        i = end
+        if progress is not None and end % PROGRESS_EVERY == 0:
+            progress(end, n)
+    loop.write_back(m - 1)
+    if stop is None and m < n:  # code 3: the warning names, from the plant's live counters
+        stop = {"t": float(plant.time), "signal": "MuJoCo warning " + ", ".join(
+            f"{k} x{v}" for k, v in plant.warnings().items())}
+    if progress is not None:
+        progress(m, n)
+    contacts = loop.trace_points[:m].copy() if plant.name in FOOTED_PLANTS else None
+    return _trace(loop.trace[:m], loop.trace_u[:m], loop.trace_internals[:m], contacts, stop,
+                  "compiled")
+
+
+def _run_python(plant, controller, n, scenario, progress) -> Trace:
+    """Rows are gathered as tuples in lists and turned into arrays once at the end (a numpy
+    row write per signal per step costs more than the physics)."""
     rows: list[tuple] = []
     u_rows: list[tuple] = []
     point_rows: list = []
@@ -148,15 +195,20 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     m = len(rows)
     if progress is not None:
         progress(m, n)
-    a = np.array(rows, dtype=float).reshape(m, 30)
     contacts = np.array(point_rows).reshape(m, 2, 4) if footed else None
+    internals = np.array(internal_rows, dtype=float).reshape(m, 8) if has_internals else None
+    return _trace(np.array(rows, dtype=float).reshape(m, 30),
+                  np.array(u_rows, dtype=float).reshape(m, 2), internals, contacts, stop,
+                  "python")
+
+
+def _trace(a, u, b, contacts, stop, loop) -> Trace:
+    """A Trace from the (m, 30) rows ``a``, (m, 2) commands ``u`` and (m, 8) controller
+    internals ``b`` (or None), as both loops gather them."""
     internals = {}
-    if has_internals:
-        b = np.array(internal_rows, dtype=float).reshape(m, 8)
+    if b is not None:
         internals = {"s": b[:, 0:2], "u_eq": b[:, 2:4], "u_c": b[:, 4:6],
                      "theta_f_norm": b[:, 6:7], "theta_g_norm": b[:, 7:8]}
-    q = a[:, [1, 3]]
-    qd = a[:, [2, 4]]
-    return Trace(a[:, 0], q, qd, a[:, 5:7], np.array(u_rows, dtype=float).reshape(m, 2),
-                 a[:, 7:11], a[:, 11:17], a[:, 17:19], a[:, 19:21], a[:, 21:23], a[:, 23:27],
-                 a[:, 27:29], a[:, 29], contacts, internals, stop)
+    return Trace(a[:, 0], a[:, [1, 3]], a[:, [2, 4]], a[:, 5:7], u, a[:, 7:11], a[:, 11:17],
+                 a[:, 17:19], a[:, 19:21], a[:, 21:23], a[:, 23:27], a[:, 27:29], a[:, 29],
+                 contacts, internals, stop, loop)

@@ -334,17 +334,24 @@ class Fourier:
     period: float
 
     def __call__(self, t, deriv: int = 0):
+        return self.series(t, (deriv,))[0]
+
+    def series(self, t, derivs=(0, 1, 2)) -> list:
+        """x and its time derivatives of the orders ``derivs`` at times t, sharing one cos/sin
+        evaluation."""
         t = np.asarray(t, dtype=float)
         w = 2 * math.pi / self.period
         k = np.arange(1, len(self.a) + 1)
         arg = np.multiply.outer(t, k * w)
-        kw = (k * w) ** deriv
-        a, b = np.array(self.a) * kw, np.array(self.b) * kw
         c, s = np.cos(arg), np.sin(arg)
-        # d/dt cycles cos -> -sin -> -cos -> sin
-        terms = {0: (c, s), 1: (-s, c), 2: (-c, -s), 3: (s, -c)}[deriv % 4]
-        out = terms[0] @ a + terms[1] @ b
-        return out + (self.a0 if deriv == 0 else 0.0)
+        out = []
+        for deriv in derivs:
+            kw = (k * w) ** deriv
+            a, b = np.array(self.a) * kw, np.array(self.b) * kw
+            # d/dt cycles cos -> -sin -> -cos -> sin
+            terms = {0: (c, s), 1: (-s, c), 2: (-c, -s), 3: (s, -c)}[deriv % 4]
+            out.append(terms[0] @ a + terms[1] @ b + (self.a0 if deriv == 0 else 0.0))
+        return out
 
     @staticmethod
     def fit(phase_values: np.ndarray, period: float, harmonics: int) -> Fourier:
@@ -394,18 +401,23 @@ class GaitTemplate:
 
     def value(self, name: str, t, deriv: int = 0):
         """Channel ``name`` at times t (s), or its deriv-th time derivative."""
-        if name == "hip_x":
-            out = self.channels["hip_x"](t, deriv)
-            if deriv == 0:
-                return out + self.speed * np.asarray(t)
-            return out + (self.speed if deriv == 1 else 0.0)
-        if name in ("grf_x", "grf_z"):
-            phase = np.mod(np.asarray(t, dtype=float), self.stride_time) / self.stride_time
-            raw = self.channels[name](t, deriv)
-            if name == "grf_z" and deriv == 0:
-                raw = np.maximum(raw, 0.0)
-            return np.where(phase <= self.toe_off_phase, raw, 0.0)
-        return self.channels[name](t, deriv)
+        return self.values(name, t, (deriv,))[0]
+
+    def values(self, name: str, t, derivs=(0, 1, 2)) -> list:
+        """Channel ``name`` and its time derivatives of the orders ``derivs`` at times t."""
+        raw = self.channels[name].series(t, derivs)
+        out = []
+        for deriv, x in zip(derivs, raw, strict=True):
+            if name == "hip_x":
+                x = x + self.speed * np.asarray(t) if deriv == 0 else (
+                    x + (self.speed if deriv == 1 else 0.0))
+            elif name in ("grf_x", "grf_z"):
+                phase = np.mod(np.asarray(t, dtype=float), self.stride_time) / self.stride_time
+                if name == "grf_z" and deriv == 0:
+                    x = np.maximum(x, 0.0)
+                x = np.where(phase <= self.toe_off_phase, x, 0.0)
+            out.append(x)
+        return out
 
     def stance(self, t) -> np.ndarray:
         phase = np.mod(np.asarray(t, dtype=float), self.stride_time) / self.stride_time

@@ -105,6 +105,24 @@ def foot_from_sensors(sd, adr, hip_x, points) -> tuple[float, float, float]:
     return fx, fz, cop
 
 
+def pelvis_drive(p, x_ref, vx_ref, ax_ref, z_ref, vz_ref, az_ref, grf_z, x, z, vx, vz,
+                 ) -> tuple[float, float]:
+    """Forces (N) of the pelvis x drive and z support (SPEC 4.3) from the recorded hip path
+    (m, m/s, m/s²), this leg's recorded vertical GRF (N) and the pelvis state. ``p``: imposed
+    z (1/0), x and z inertia (kg), drive kp (1/s²) and kd (1/s), whole mass (kg), support
+    stiffness (N/m) and damping (N·s/m). x follows the path through a stiff servo; z too when
+    imposed, else the compliant support carries what the other leg supplies."""
+    imposed, inertia_x, inertia_z, kp, kd, mass, support_k, support_c = (
+        p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+    fx = inertia_x * (ax_ref + kp * (x_ref - x) + kd * (vx_ref - vx))
+    if imposed > 0.0:
+        fz = inertia_z * (GRAVITY + az_ref + kp * (z_ref - z) + kd * (vz_ref - vz))
+    else:
+        fz = (mass * (GRAVITY + az_ref) - grf_z + support_k * (z_ref - z)
+              + support_c * (vz_ref - vz))
+    return fx, fz
+
+
 class Plant:
     """What every plant shares: muscles, reference, stimulation, external torque, accessors."""
 
@@ -143,6 +161,13 @@ class Plant:
         for _ in range(n):
             self._substep()
             self.k += 1
+
+    def prepare(self, n_steps: int) -> None:
+        """Sample the reference for the next n_steps control periods now (a run otherwise
+        samples it as it gets there, in the same blocks)."""
+        last = self.k + n_steps * self.n_substeps
+        while self.ref.n <= last:
+            self.ref.ensure(self.ref.n)
 
     def reset(self, q=None, qd=None, activation=(0.0, 0.0, 0.0, 0.0)) -> None:
         """Back to t = 0 on the reference (or the joint state q, qd given as (knee, hip))."""
@@ -331,14 +356,12 @@ class ContactPlant(MujocoPlant):
         self._sensor_adr = np.array([m.sensor_adr[m.sensor(f"{g}_contact").id]
                                      for g in FOOT_POINTS])
         total = float(m.body_subtreemass[m.body("pelvis").id])
-        self._mass = total
-        self._inertia_x = total + float(m.dof_armature[self._vx])
-        self._inertia_z = total + float(m.dof_armature[self._vz])
         w = 2 * math.pi * self.config.drive_frequency_hz
-        self._drive_kp, self._drive_kd = w * w, 2 * w
         ws = 2 * math.pi * self.config.support_frequency_hz
-        self._support_k = total * ws * ws
-        self._support_c = 2 * self.config.support_damping_ratio * total * ws
+        self.drive = (1.0 if self.imposed_z else 0.0, total + float(m.dof_armature[self._vx]),
+                      total + float(m.dof_armature[self._vz]), w * w, 2 * w, total,
+                      total * ws * ws, 2 * self.config.support_damping_ratio * total * ws)
+        """pelvis_drive's constants for this plant."""
 
     def _set_root(self) -> None:
         d, r = self.data, self.ref
@@ -389,20 +412,11 @@ class ContactPlant(MujocoPlant):
         mujoco.mj_step1(m, d)
         self._apply_muscles()
         self._apply_external()
-        x = d.qpos[self._x] + self._pelvis0[0]
-        z = d.qpos[self._z] + self._pelvis0[2]
-        vx, vz = d.qvel[self._vx], d.qvel[self._vz]
         ctrl = d.ctrl
-        ctrl[self._ax] = self._inertia_x * (
-            r.hip_ax[k] + self._drive_kp * (r.hip_x[k] - x) + self._drive_kd * (r.hip_vx[k] - vx))
-        if self.imposed_z:
-            ctrl[self._az] = self._inertia_z * (
-                GRAVITY + r.hip_az[k] + self._drive_kp * (r.hip_z[k] - z)
-                + self._drive_kd * (r.hip_vz[k] - vz))
-        else:
-            ctrl[self._az] = (self._mass * (GRAVITY + r.hip_az[k]) - r.grf_z[k]
-                              + self._support_k * (r.hip_z[k] - z)
-                              + self._support_c * (r.hip_vz[k] - vz))
+        ctrl[self._ax], ctrl[self._az] = pelvis_drive(
+            self.drive, r.hip_x[k], r.hip_vx[k], r.hip_ax[k], r.hip_z[k], r.hip_vz[k],
+            r.hip_az[k], r.grf_z[k], d.qpos[self._x] + self._pelvis0[0],
+            d.qpos[self._z] + self._pelvis0[2], d.qvel[self._vx], d.qvel[self._vz])
         self.grf_applied = (0.0, 0.0)
         mujoco.mj_step2(m, d)
 

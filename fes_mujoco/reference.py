@@ -51,6 +51,8 @@ class ReferenceTable:
         self.n = 0
         for name in self.FIELDS:
             setattr(self, name, [])
+        self._blocks: list[np.ndarray] = []
+        self._matrix = np.empty((len(self.FIELDS), 0))
 
     def ensure(self, k: int) -> None:
         """Make index k available."""
@@ -64,19 +66,27 @@ class ReferenceTable:
     def extend_with(self, values: dict) -> None:
         for name in self.FIELDS:
             getattr(self, name).extend(values[name].tolist())
+        self._blocks.append(np.array([values[name] for name in self.FIELDS], dtype=float))
+
+    def matrix(self) -> np.ndarray:
+        """(len(FIELDS), n) every field at every index so far, FIELDS order (for compiled
+        code; the same floats as the lists)."""
+        if self._matrix.shape[1] != self.n:
+            self._matrix = np.concatenate(self._blocks, axis=1)
+            self._blocks = [self._matrix]
+        return self._matrix
 
     def sample(self, t) -> dict:
         """Every field at times t (s), as arrays."""
         tp, s = self.template, self.scaling
         out = {}
         for name, channel in (("knee", "knee"), ("hip", self.hip_reference)):
-            out[name] = tp.value(channel, t)
-            out[name + "_d"] = tp.value(channel, t, 1)
-            out[name + "_dd"] = tp.value(channel, t, 2)
+            out[name], out[name + "_d"], out[name + "_dd"] = tp.values(channel, t)
         for axis in ("x", "z"):
-            out[f"hip_{axis}"] = s.length * tp.value(f"hip_{axis}", t)
-            out[f"hip_v{axis}"] = s.length * tp.value(f"hip_{axis}", t, 1)
-            out[f"hip_a{axis}"] = s.length * tp.value(f"hip_{axis}", t, 2)
+            x, v, a = tp.values(f"hip_{axis}", t)
+            out[f"hip_{axis}"] = s.length * x
+            out[f"hip_v{axis}"] = s.length * v
+            out[f"hip_a{axis}"] = s.length * a
         out["grf_x"] = s.force * tp.value("grf_x", t)
         out["grf_z"] = s.force * tp.value("grf_z", t)
         out["cop_rel"] = s.length * tp.value("cop_rel", t)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .closed_loop import Trace, run_closed_loop
+from .compiled_loop import warm_up
 from .contact_compare import grf_comparison
 from .control import CONTROLLERS, MEMBERSHIPS, make_controller
 from .gait import GaitTemplate, load_template
@@ -69,6 +70,7 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
             progress=None, rrd: Path | None = None, resolve: bool = False) -> Run:
     """Build the plant, scenario and controller, run the closed loop, score it; with ``rrd``,
     write the rerun recording there too (also when the run stopped early)."""
+    setup_start = time.perf_counter()
     subject = subject or default_subject()
     template = template or load_template()
     config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt,
@@ -85,7 +87,10 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
         controller_config = asdict(controller.config)
         partition = {"centres": controller.basis.partition.centres,
                      "widths": controller.basis.partition.widths}
+    plant.prepare(n)  # sample the reference and compile the loop before the clock starts
+    warm_up(plant, controller)
     start = time.perf_counter()
+    setup = start - setup_start
     trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress)
     wall = time.perf_counter() - start
     sim = len(trace.t) * config.control_dt
@@ -108,7 +113,7 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
                             "hip_reference": config.hip_reference}},
         "versions": versions(),
         "metrics": metrics,
-        "timing": {"sim_s": sim, "wall_s": wall,
+        "timing": {"sim_s": sim, "wall_s": wall, "setup_s": setup, "loop": trace.loop,
                    "realtime_factor": sim / wall if wall > 0 else None},
     }
     if rrd is not None:

@@ -168,3 +168,14 @@ def test_a_failing_compiled_step_falls_back_to_the_plain_one(monkeypatch):
     assert ctrl._kernel is None and "plain step used" in _jit.REASON
     u = ctrl.step(0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0.0, 0.0), (0.0, 0.0)))
     assert len(u) == 2 and all(np.isfinite(u))
+
+
+@pytest.mark.parametrize("use_jit", [False, True])
+def test_a_nan_inside_the_law_reaches_the_output(use_jit):
+    """Clipping must not turn a NaN command into a bound: the loop has to see it and stop."""
+    ctrl = Afsmc(PART, AfsmcConfig(lead_s=0.05), use_jit=use_jit)
+    ctrl.state.theta_f[0, :] = np.nan
+    u = ctrl.step(0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0.0, 0.0), (0.0, 0.0)))
+    assert np.isnan(u[0])
+    np.testing.assert_array_equal(np.isnan(ctrl.reference_step(
+        0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0.0, 0.0), (0.0, 0.0))))[:1], [True])

@@ -1,0 +1,297 @@
+"""Optional compiled closed loop: AFSMC on a MuJoCo plant, every control and physics step in
+one numba function that calls libmujoco's ``mj_step1``, ``mj_step2`` and ``mj_applyFT``
+directly, on the plant's own ``mjModel``/``mjData``.
+
+It runs the same arithmetic as ``closed_loop.run_closed_loop`` with the plants' ``_substep``:
+the shared pieces are one function each (``muscles.muscle_step``, ``plants.foot_from_sensors``,
+``plants.pelvis_drive``, ``controllers._jit``'s AFSMC step), compiled here; tests hold whole
+traces of both paths bit-identical. Nothing is built at install time: numba compiles at first
+use (cached on disk), and libmujoco is the library the ``mujoco`` package already loaded.
+Without numba, with ``FES_MUJOCO_JIT=0``, or if anything here fails, ``REASON`` says why and the
+Python loop runs instead.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+
+import numpy as np
+
+from .muscles import ROW_SIZE, muscle_step, parameter_row
+from .plants import (
+    GRAVITY,
+    ContactPlant,
+    MujocoPlant,
+    ReplayedGrfPlant,
+    foot_from_sensors,
+    pelvis_drive,
+)
+
+REASON = "not tried"
+_RUN = None  # the compiled chunk runner, once it exists
+REPLAYED, CONTACT = 0, 1  # plant kinds the runner knows
+# ints: kind, qk, qh, vk, vh, foot body, x, z, vx, vz qpos/dof addresses, x and z actuators,
+#       substeps, heel and toe sensor addresses
+# floats: physics dt, fixed hip x and z (replayed_grf), pelvis body x and z offsets (contact),
+#         then pelvis_drive's eight constants
+CODES = {1: "not finite", 2: "controller output not finite", 3: "MuJoCo warning"}
+STATE_NAMES = ("knee angle", "knee velocity", "hip angle", "hip velocity")
+
+
+def _libmujoco() -> str:
+    """Path of the libmujoco the mujoco package has loaded (ImportError if not found)."""
+    import ctypes
+
+    import mujoco
+
+    here = os.path.dirname(mujoco.__file__)
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll"):
+        for path in sorted(glob.glob(os.path.join(here, pattern))):
+            mode = getattr(os, "RTLD_NOLOAD", 0)
+            try:  # only the copy already in this process: one library, one global state
+                lib = ctypes.CDLL(path, mode=mode) if mode else ctypes.CDLL(path)
+            except OSError:
+                continue
+            if lib.mj_version() == mujoco.mj_version():
+                return path
+    raise ImportError(f"no loaded libmujoco next to {here}")
+
+
+def _build():
+    """Compile-ready runner (numba dispatcher) or raise."""
+    import llvmlite.binding as llvm
+    import numba
+    from numba import types
+
+    from controllers import _jit
+
+    if _jit.KERNEL is None:
+        raise ImportError(f"no compiled AFSMC step ({_jit.REASON})")
+    llvm.load_library_permanently(_libmujoco())
+    u64 = types.uint64
+    mj_step1 = types.ExternalFunction("mj_step1", types.void(u64, u64))
+    mj_step2 = types.ExternalFunction("mj_step2", types.void(u64, u64))
+    mj_apply_ft = types.ExternalFunction("mj_applyFT",
+                                         types.void(u64, u64, u64, u64, u64, types.int32, u64))
+    jit = numba.njit(cache=True)
+    muscles, foot, drive = jit(muscle_step), jit(foot_from_sensors), jit(pelvis_drive)
+    afsmc = _jit.KERNEL
+
+    def run(i0, i1, k, mp, dp, ints, fl, ctrl_ids, qpos, qvel, ctrl, qfrc, gravity, sensordata,
+            warnings, ref, external, rows, act, torques, grf, u_now, theta, centres, iw, p, prev,
+            psi, out, tr, tr_u, tr_int, tr_pts):  # pragma: no cover - compiled
+        kind, qk, qh, vk, vh, body = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
+        jx, jz, jvx, jvz, ax, az, nsub = ints[6], ints[7], ints[8], ints[9], ints[10], ints[11], \
+            ints[12]
+        adr = ints[13:15]
+        dt, hip0x, hip0z, pel0x, pel0z = fl[0], fl[1], fl[2], fl[3], fl[4]
+        dpar = fl[5:13]
+        force = np.zeros(3)
+        torque = np.zeros(3)
+        point = np.zeros(3)
+        qfrc_ptr = qfrc.ctypes.data
+        varying = rows.shape[0] > 1
+        for i in range(i0, i1):
+            prow = rows[i] if varying else rows[0]
+            e0, e1 = external[i, 0], external[i, 1]
+            xk, xdk, xh, xdh = qpos[qk], qvel[vk], qpos[qh], qvel[vh]
+            if kind == 0:
+                fx, fz = grf[0], grf[1]
+                cop = ref[14, max(k - 1, 0)] if grf[1] > 0.0 else math.nan
+                hx, hz = ref[6, k], ref[9, k]
+            else:
+                hx, hz = qpos[jx] + pel0x, qpos[jz] + pel0z
+                fx, fz, cop = foot(sensordata, adr, hx, tr_pts[i])
+            row = tr[i]
+            row[0], row[1], row[2], row[3], row[4] = k * dt, xk, xdk, xh, xdh
+            row[5], row[6] = ref[0, k], ref[3, k]
+            for j in range(4):
+                row[7 + j] = act[j]
+                row[23 + j] = prow[34 + j]
+            for j in range(6):
+                row[11 + j] = torques[j]
+            row[17], row[18], row[19], row[20] = e0, e1, fx, fz
+            row[21], row[22], row[27], row[28], row[29] = ref[12, k], ref[13, k], hx, hz, cop
+            x = (xk, xdk, xh, xdh)
+            for j in range(4):
+                if not math.isfinite(x[j]):
+                    tr_u[i, 0] = math.nan
+                    tr_u[i, 1] = math.nan
+                    for c in range(8):
+                        tr_int[i, c] = math.nan
+                    return 1, i, j, k
+            afsmc(theta, centres, iw, x, (ref[0, k], ref[3, k], ref[1, k], ref[4, k], ref[2, k],
+                                          ref[5, k]), p, prev, psi, out)
+            u0, u1 = out[0], out[1]
+            tr_u[i, 0], tr_u[i, 1] = u0, u1
+            for c in range(6):
+                tr_int[i, c] = out[2 + c]
+            nf = 0.0
+            for r in range(2):
+                for c in range(theta.shape[1]):
+                    nf += theta[r, c] * theta[r, c]
+            ng = 0.0
+            for r in range(2, 6):
+                for c in range(theta.shape[1]):
+                    ng += theta[r, c] * theta[r, c]
+            tr_int[i, 6], tr_int[i, 7] = math.sqrt(nf), math.sqrt(ng)
+            if not (math.isfinite(u0) and math.isfinite(u1)):
+                return 2, i, 0, k
+            u_now[0], u_now[1] = u0, u1
+            for _ in range(nsub):
+                if kind == 0:
+                    gravity[0] = -ref[8, k]
+                    gravity[2] = -GRAVITY - ref[11, k]
+                mj_step1(mp, dp)
+                muscles(prow, act, u0, u1, qpos[qk], qvel[vk], qpos[qh], qvel[vh], torques)
+                for j in range(6):
+                    ctrl[ctrl_ids[j]] = torques[j]
+                for j in range(qfrc.shape[0]):
+                    qfrc[j] = 0.0
+                qfrc[vk] = e0
+                qfrc[vh] = e1
+                if kind == 0:
+                    gx, gz = ref[12, k], ref[13, k]
+                    grf[0], grf[1] = gx, gz
+                    if gz > 0.0 or gx != 0.0:
+                        force[0], force[2] = gx, gz
+                        point[0] = hip0x + ref[14, k]
+                        point[2] = hip0z - ref[9, k]
+                        mj_apply_ft(mp, dp, force.ctypes.data, torque.ctypes.data,
+                                    point.ctypes.data, body, qfrc_ptr)
+                else:
+                    fdx, fdz = drive(dpar, ref[6, k], ref[7, k], ref[8, k], ref[9, k], ref[10, k],
+                                     ref[11, k], ref[13, k], qpos[jx] + pel0x, qpos[jz] + pel0z,
+                                     qvel[jvx], qvel[jvz])
+                    ctrl[ax], ctrl[az] = fdx, fdz
+                    grf[0], grf[1] = 0.0, 0.0
+                mj_step2(mp, dp)
+                k += 1
+            for j in range(warnings.shape[0]):
+                if warnings[j] != 0:
+                    return 3, i, j, k
+        return 0, i1, 0, k
+
+    # numba's disk cache checks only this file's timestamp, but the runner has the shared
+    # functions compiled into it: name it by their sources so an edit there recompiles it
+    run.__qualname__ = f"run_{_fingerprint()}"
+    return numba.njit(cache=True)(run)
+
+
+def _fingerprint() -> str:
+    """Short hash of the sources compiled into the runner from other modules."""
+    import hashlib
+    import inspect
+
+    from controllers import _jit
+
+    from . import muscles, plants
+
+    h = hashlib.sha1()
+    for module in (muscles, plants, _jit):
+        h.update(inspect.getsource(module).encode())
+    return h.hexdigest()[:12]
+
+
+def _runner():
+    """The compiled runner, built once per process; None (and REASON) when it cannot be."""
+    global _RUN, REASON
+    if _RUN is None and REASON == "not tried":
+        if os.environ.get("FES_MUJOCO_JIT", "1") == "0":
+            REASON = "FES_MUJOCO_JIT=0"
+            return None
+        try:
+            _RUN = _build()
+            REASON = "compiled (numba)"
+        except Exception as exc:  # noqa: BLE001 - any failure leaves the Python loop
+            REASON = f"unavailable ({type(exc).__name__}: {exc})"
+    return _RUN
+
+
+def supports(plant, controller) -> bool:
+    """Whether this plant and controller can run compiled (MuJoCo plant, compiled AFSMC)."""
+    return (_runner() is not None and isinstance(plant, MujocoPlant)
+            and hasattr(controller, "kernel_arrays") and controller.kernel_arrays() is not None)
+
+
+def warm_up(plant, controller) -> None:
+    """Compile (or load from numba's cache) the runner for this plant and controller now, so a
+    timed run does not include it; changes nothing."""
+    if supports(plant, controller):
+        CompiledLoop(plant, controller, 0, None).run(0, 0)
+
+
+class CompiledLoop:
+    """The arrays one run shares with the compiled runner, and the state written back."""
+
+    def __init__(self, plant: MujocoPlant, controller, n: int, scenario) -> None:
+        m, d = plant.model, plant.data
+        self.plant, self.controller, self.n = plant, controller, n
+        nsub = plant.n_substeps
+        plant.prepare(n)
+        self.ref = plant.ref.matrix()
+        contact = isinstance(plant, ContactPlant)
+        ints = np.zeros(15, dtype=np.int64)
+        fl = np.zeros(13)
+        ints[:6] = (CONTACT if contact else REPLAYED, plant._qk, plant._qh, plant._vk,
+                    plant._vh, plant._foot)
+        ints[12] = nsub
+        fl[0] = plant.dt
+        if contact:
+            ints[6:12] = (plant._x, plant._z, plant._vx, plant._vz, plant._ax, plant._az)
+            ints[13:15] = plant._sensor_adr
+            fl[3], fl[4] = plant._pelvis0[0], plant._pelvis0[2]
+            fl[5:13] = plant.drive
+        elif isinstance(plant, ReplayedGrfPlant):
+            fl[1], fl[2] = plant._hip0[0], plant._hip0[2]
+        self.ints, self.fl = ints, fl
+        if scenario is not None:
+            self.external = np.ascontiguousarray(scenario.external[:n], dtype=float)
+            rows = scenario.muscle_rows
+            self.rows = (np.array([parameter_row(scenario.nominal, plant.dt)]) if rows is None
+                         else np.ascontiguousarray(rows[:n], dtype=float))
+            self._nominal = None if rows is not None else scenario.nominal
+        else:
+            self.external = np.tile(np.array(plant.external_torque, dtype=float), (n, 1))
+            self.rows, self._nominal = np.array([plant.muscles.row]), None
+        assert self.rows.shape[1] == ROW_SIZE
+        self.act = np.array(plant.muscles.act, dtype=float)
+        self.torques = np.array(plant.torques, dtype=float)
+        self.grf = np.array(plant.grf_applied, dtype=float)
+        self.u = np.array(plant.u, dtype=float)
+        self.trace = np.empty((n, 30))
+        self.trace_u = np.empty((n, 2))
+        self.trace_internals = np.empty((n, 8))
+        self.trace_points = np.full((n if contact else 1, 2, 4), np.nan)
+        self.views = (np.array(plant._muscle_ctrl, dtype=np.int64), d.qpos, d.qvel, d.ctrl,
+                      d.qfrc_applied, m.opt.gravity, d.sensordata, plant._warning_counts)
+        self.k = plant.k
+
+    def run(self, i0: int, i1: int) -> tuple[int, int, int]:
+        """Control steps i0..i1-1; (code: 0 done, else CODES; step index; detail index)."""
+        p = self.plant
+        code, i, j, self.k = _RUN(i0, i1, self.k, p.model._address, p.data._address, self.ints,
+                                  self.fl, *self.views, self.ref, self.external, self.rows,
+                                  self.act, self.torques, self.grf, self.u,
+                                  *self.controller.kernel_arrays(), self.trace, self.trace_u,
+                                  self.trace_internals, self.trace_points)
+        return int(code), int(i), int(j)
+
+    def write_back(self, last: int) -> None:
+        """Leave plant and controller as the Python loop would after step ``last``."""
+        p = self.plant
+        p.k = self.k
+        p.u = (float(self.u[0]), float(self.u[1]))
+        p.torques = tuple(self.torques.tolist())
+        p.grf_applied = (float(self.grf[0]), float(self.grf[1]))
+        if last >= 0:
+            e = self.external[last]
+            p.external_torque = [float(e[0]), float(e[1])]
+            if self.rows.shape[0] > 1:
+                p.muscles.set_row(self.rows[last])
+            elif self._nominal is not None:
+                p.muscles.set_parameters(self._nominal)
+        p.muscles.act = self.act.tolist()
+        self.controller.sync_kernel_state()
