@@ -55,14 +55,18 @@ def body_poses(subject: Subject, trace: Trace) -> dict[str, tuple[np.ndarray, np
     adr = {j: m.jnt_qposadr[m.joint(j).id] for j in ("rootx", "rootz", "knee", "hip")}
     ids = [m.body(b).id for b in BODIES]
     n = len(trace.t)
-    pos = np.empty((len(BODIES), n, 3))
-    quat = np.empty((len(BODIES), n, 4))
-    for i in range(n):
-        d.qpos[adr["rootx"]] = trace.hip[i, 0] - pelvis0[0]
-        d.qpos[adr["rootz"]] = trace.hip[i, 1] - pelvis0[2]
-        d.qpos[adr["knee"]] = trace.q[i, 0]
-        d.qpos[adr["hip"]] = trace.q[i, 1]
-        mujoco.mj_kinematics(m, d)
-        pos[:, i] = d.xpos[ids]
-        quat[:, i] = d.xquat[ids][:, [1, 2, 3, 0]]
-    return {b: (pos[j], quat[j]) for j, b in enumerate(BODIES)}
+    qpos = np.tile(d.qpos, (n, 1))
+    qpos[:, adr["rootx"]] = trace.hip[:, 0] - pelvis0[0]
+    qpos[:, adr["rootz"]] = trace.hip[:, 1] - pelvis0[2]
+    qpos[:, adr["knee"]] = trace.q[:, 0]
+    qpos[:, adr["hip"]] = trace.q[:, 1]
+    xpos = np.empty((n, m.nbody, 3))
+    xquat = np.empty((n, m.nbody, 4))
+    q, kinematics = d.qpos, mujoco.mj_kinematics
+    for i in range(n):  # whole rows in and out: the Python around mj_kinematics stays small
+        q[:] = qpos[i]
+        kinematics(m, d)
+        xpos[i] = d.xpos
+        xquat[i] = d.xquat
+    return {b: (xpos[:, j], xquat[:, j][:, [1, 2, 3, 0]]) for b, j in zip(BODIES, ids,
+                                                                         strict=True)}
