@@ -1,8 +1,12 @@
 """``fes-mujoco bench``: SPEC 13's speed figures, side by side in one process.
 
-Bare physics replays the torques a closed-loop run produced, through ``mj_step`` on the same
-model; the closed loop is plant (muscles, drives, GRF) plus AFSMC; the controller is timed alone
-on the states of that run. Each figure is repeated and reported as median [min, max].
+For each plant, on the same model (physics 0.5 ms, control 1 ms): bare physics replays the
+torques a closed-loop run produced (``mj_step`` from a Python loop, SPEC 13's reference figure,
+and from compiled code); the closed loop is plant (muscles, drives, GRF) plus AFSMC, compiled
+(the default) and in Python (the fallback, and the loop before the compiled one); logging is
+the rerun recording's time against the run's. The controller step is timed alone on the states
+of a run. Each figure is repeated and reported as median [min, max]; the first, untimed run of
+each plant compiles the loop and samples the reference.
 """
 
 from __future__ import annotations
@@ -15,37 +19,52 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from . import compiled_loop
 from .control import make_controller
 from .runner import RunSpec, execute
 
 PLANTS = ("replayed_grf", "contact")
+LOOPS = ("compiled", "python")
 
 
 def _spread(xs: list[float]) -> dict:
     return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
 
 
-def bare_physics(run, repeats: int) -> list[float]:
-    """µs per physics step of mj_step on the run's model replaying its recorded torques."""
+def _fmt(s: dict) -> str:
+    return f"{s['median']:6.2f} [{s['min']:.2f}, {s['max']:.2f}]"
+
+
+def bare_physics(run, repeats: int, compiled: bool = False) -> list[float]:
+    """µs per physics step of the run's model replaying its recorded torques, stepped by
+    ``mj_step`` from Python, or (``compiled``) by mj_step1 + mj_step2 from compiled code."""
     plant = run.plant
     m, d = plant.model, plant.data
     torques = np.repeat(run.trace.torque, plant.n_substeps, axis=0)
-    ids = plant._muscle_ctrl
+    ids = plant.muscle_actuators
     out = []
+    if compiled and not compiled_loop.replay_torques(plant, torques[:0]):  # compile untimed
+        return []
     for _ in range(repeats):
         plant.reset()
         ctrl = d.ctrl
         start = time.perf_counter()
-        for row in torques:
-            ctrl[ids] = row
-            mujoco.mj_step(m, d)
+        if compiled:
+            compiled_loop.replay_torques(plant, torques)
+        else:
+            for row in torques:
+                ctrl[ids] = row
+                mujoco.mj_step(m, d)
         out.append(1e6 * (time.perf_counter() - start) / len(torques))
     return out
 
 
-def controller_times(run, samples: int = 5000) -> np.ndarray:
+def controller_times(run, samples: int = 5000, use_jit: bool = True) -> np.ndarray:
     """Per-call µs of the controller's step on the states of the run."""
     ctrl = make_controller(run.spec.controller, run.plant, run.spec.memberships)
+    if not use_jit:
+        ctrl.use_jit = False
+        ctrl.reset()
     tr = run.trace
     x = np.column_stack([tr.q[:, 0], tr.qd[:, 0], tr.q[:, 1], tr.qd[:, 1]]).tolist()
     ref = run.plant.ref
@@ -62,40 +81,74 @@ def controller_times(run, samples: int = 5000) -> np.ndarray:
     return 1e6 * out
 
 
+def _timed_runs(plant: str, strides: int, repeats: int, compiled: bool, rrd: bool):
+    """(last run, µs per physics step of each run's loop, logging % of each)."""
+    loops, logs, run = [], [], None
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            run = execute(RunSpec(plant=plant, strides=strides), compiled=compiled,
+                          rrd=Path(tmp) / "b.rrd" if rrd else None)
+        timing = run.result["timing"]
+        steps = len(run.trace.t) * run.plant.n_substeps
+        loops.append(1e6 * timing["wall_s"] / steps)
+        if rrd:
+            logs.append(100 * timing["logging_s"] / timing["wall_s"])
+    return run, loops, logs
+
+
 def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
     doc = {"strides": strides, "repeats": repeats, "physics_dt": 0.0005, "control_dt": 0.001,
-           "bare_us_per_step": None, "bare_us_per_step_by_plant": {},
-           "closed_loop_us_per_step": {}, "ratio_to_bare": {}, "realtime_factor": {},
-           "bare_realtime_factor": {}, "spread": {}}
+           "loop": compiled_loop.REASON, "bare_us_per_step": None,
+           "bare_us_per_step_by_plant": {}, "bare_compiled_us_per_step_by_plant": {},
+           "closed_loop_us_per_step": {}, "python_loop_us_per_step": {}, "ratio_to_bare": {},
+           "ratio_to_bare_compiled": {}, "realtime_factor": {}, "python_loop_realtime_factor": {},
+           "bare_realtime_factor": {}, "logging_overhead_pct_by_plant": {}, "spread": {}}
     logging = []
+    run = None
     for plant in PLANTS:
-        loops, bares, logs = [], [], []
-        run = None
-        for _ in range(repeats):
-            with tempfile.TemporaryDirectory() as tmp:
-                run = execute(RunSpec(plant=plant, strides=strides), rrd=Path(tmp) / "b.rrd")
-            steps = len(run.trace.t) * run.plant.n_substeps
-            loops.append(1e6 * run.result["timing"]["wall_s"] / steps)
-            logs.append(100 * run.result["timing"]["logging_s"] / run.result["timing"]["wall_s"])
+        execute(RunSpec(plant=plant, strides=1))  # compile, load caches: untimed
+        run, loops, logs = _timed_runs(plant, strides, repeats, True, True)
+        _, py_loops, _ = _timed_runs(plant, strides, repeats, False, False)
         bares = bare_physics(run, repeats)
+        bares_c = bare_physics(run, repeats, compiled=True)
         loop, bare = statistics.median(loops), statistics.median(bares)
+        dt_us = 1e6 * run.plant.dt
+        spread = {"closed_loop_us": _spread(loops), "python_loop_us": _spread(py_loops),
+                  "bare_us": _spread(bares), "logging_pct": _spread(logs)}
         doc["closed_loop_us_per_step"][plant] = loop
+        doc["python_loop_us_per_step"][plant] = statistics.median(py_loops)
         doc["bare_us_per_step_by_plant"][plant] = bare
         doc["ratio_to_bare"][plant] = loop / bare
-        doc["realtime_factor"][plant] = 1e6 * run.plant.dt / loop
-        doc["bare_realtime_factor"][plant] = 1e6 * run.plant.dt / bare
-        doc["spread"][plant] = {"closed_loop_us": _spread(loops), "bare_us": _spread(bares),
-                                "logging_pct": _spread(logs)}
+        doc["realtime_factor"][plant] = dt_us / loop
+        doc["python_loop_realtime_factor"][plant] = dt_us / statistics.median(py_loops)
+        doc["bare_realtime_factor"][plant] = dt_us / bare
+        doc["logging_overhead_pct_by_plant"][plant] = statistics.median(logs)
+        if bares_c:
+            spread["bare_compiled_us"] = _spread(bares_c)
+            doc["bare_compiled_us_per_step_by_plant"][plant] = statistics.median(bares_c)
+            doc["ratio_to_bare_compiled"][plant] = loop / statistics.median(bares_c)
+        doc["spread"][plant] = spread
         logging += logs
-        progress(f"{plant:<14} bare {bare:6.2f} us/step ({1e6 * run.plant.dt / bare:5.0f}x real "
-                 f"time)   closed loop {loop:6.2f} us/step ({1e6 * run.plant.dt / loop:5.1f}x)   "
-                 f"ratio {loop / bare:5.2f}   logging +{statistics.median(logs):4.1f} %")
+        progress(f"{plant}  (us per physics step, median [min, max] of {repeats})")
+        progress(f"  bare mj_step, Python loop   {_fmt(spread['bare_us'])}   "
+                 f"{dt_us / bare:5.0f}x real time")
+        if bares_c:
+            progress(f"  bare mj_step, compiled      {_fmt(spread['bare_compiled_us'])}")
+        progress(f"  closed loop, {run.trace.loop:<8}      {_fmt(spread['closed_loop_us'])}   "
+                 f"{dt_us / loop:5.1f}x real time   {loop / bare:4.2f}x bare")
+        py = statistics.median(py_loops)
+        progress(f"  closed loop, python        {_fmt(spread['python_loop_us'])}   "
+                 f"{dt_us / py:5.1f}x real time   {py / bare:4.2f}x bare")
+        progress(f"  rerun logging               +{_fmt(spread['logging_pct'])} % of the loop")
     # SPEC 12's single figure: the paper's plant (replayed_grf); each plant's is beside it
     doc["bare_us_per_step"] = doc["bare_us_per_step_by_plant"]["replayed_grf"]
-    times = controller_times(run)
     doc["logging_overhead_pct"] = statistics.median(logging)
-    doc["controller_step_median_us"] = float(np.median(times))
-    doc["controller_step_p99_us"] = float(np.percentile(times, 99))
+    for name, use_jit in (("controller", True), ("controller_plain", False)):
+        times = controller_times(run, use_jit=use_jit)
+        doc[f"{name}_step_median_us"] = float(np.median(times))
+        doc[f"{name}_step_p99_us"] = float(np.percentile(times, 99))
     progress(f"controller step alone: median {doc['controller_step_median_us']:.1f} us, "
-             f"p99 {doc['controller_step_p99_us']:.1f} us ({len(times)} calls)")
+             f"p99 {doc['controller_step_p99_us']:.1f} us (plain Python step: median "
+             f"{doc['controller_plain_step_median_us']:.1f}, p99 "
+             f"{doc['controller_plain_step_p99_us']:.1f})")
     return doc

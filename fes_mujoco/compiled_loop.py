@@ -31,6 +31,7 @@ from .plants import (
 
 REASON = "not tried"
 _RUN = None  # the compiled chunk runner, once it exists
+_REPLAY = None  # the compiled bare-physics replay (bench)
 REPLAYED, CONTACT = 0, 1  # plant kinds the runner knows
 # ints: kind, qk, qh, vk, vh, foot body, x, z, vx, vz qpos/dof addresses, x and z actuators,
 #       substeps, heel and toe sensor addresses
@@ -174,10 +175,17 @@ def _build():
                     return 3, i, j, k
         return 0, i1, 0, k
 
+    def replay(mp, dp, ctrl, ctrl_ids, torques):  # pragma: no cover - compiled
+        for i in range(torques.shape[0]):
+            for j in range(ctrl_ids.shape[0]):
+                ctrl[ctrl_ids[j]] = torques[i, j]
+            mj_step1(mp, dp)
+            mj_step2(mp, dp)
+
     # numba's disk cache checks only this file's timestamp, but the runner has the shared
     # functions compiled into it: name it by their sources so an edit there recompiles it
     run.__qualname__ = f"run_{_fingerprint()}"
-    return numba.njit(cache=True)(run)
+    return numba.njit(cache=True)(run), jit(replay)
 
 
 def _fingerprint() -> str:
@@ -197,13 +205,13 @@ def _fingerprint() -> str:
 
 def _runner():
     """The compiled runner, built once per process; None (and REASON) when it cannot be."""
-    global _RUN, REASON
+    global _RUN, _REPLAY, REASON
     if _RUN is None and REASON == "not tried":
         if os.environ.get("FES_MUJOCO_JIT", "1") == "0":
             REASON = "FES_MUJOCO_JIT=0"
             return None
         try:
-            _RUN = _build()
+            _RUN, _REPLAY = _build()
             REASON = "compiled (numba)"
         except Exception as exc:  # noqa: BLE001 - any failure leaves the Python loop
             REASON = f"unavailable ({type(exc).__name__}: {exc})"
@@ -214,6 +222,16 @@ def supports(plant, controller) -> bool:
     """Whether this plant and controller can run compiled (MuJoCo plant, compiled AFSMC)."""
     return (_runner() is not None and isinstance(plant, MujocoPlant)
             and hasattr(controller, "kernel_arrays") and controller.kernel_arrays() is not None)
+
+
+def replay_torques(plant: MujocoPlant, torques: np.ndarray) -> bool:
+    """Bare physics, compiled: per row of ``torques`` (muscle and passive actuators, N·m) write
+    the controls and step (mj_step1 + mj_step2, as the loop steps); False when unavailable."""
+    if _runner() is None:
+        return False
+    _REPLAY(plant.model._address, plant.data._address, plant.data.ctrl,
+            np.array(plant.muscle_actuators, dtype=np.int64), np.ascontiguousarray(torques))
+    return True
 
 
 def warm_up(plant, controller) -> None:
@@ -265,7 +283,7 @@ class CompiledLoop:
         self.trace_u = np.empty((n, 2))
         self.trace_internals = np.empty((n, 8))
         self.trace_points = np.full((n if contact else 1, 2, 4), np.nan)
-        self.views = (np.array(plant._muscle_ctrl, dtype=np.int64), d.qpos, d.qvel, d.ctrl,
+        self.views = (np.array(plant.muscle_actuators, dtype=np.int64), d.qpos, d.qvel, d.ctrl,
                       d.qfrc_applied, m.opt.gravity, d.sensordata, plant._warning_counts)
         self.k = plant.k
 

@@ -257,7 +257,9 @@ class MujocoPlant(Plant):
         self._vk = m.jnt_dofadr[m.joint("knee").id]
         self._vh = m.jnt_dofadr[m.joint("hip").id]
         self._foot = m.body("foot").id
-        self._muscle_ctrl = [m.actuator(n).id for n in (*MUSCLES, "knee_passive", "hip_passive")]
+        self.muscle_actuators = [m.actuator(n).id
+                                 for n in (*MUSCLES, "knee_passive", "hip_passive")]
+        """Actuator ids of the four muscles and two passive torques, the torque row's order."""
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
         self._point = np.zeros(3)
@@ -296,7 +298,7 @@ class MujocoPlant(Plant):
     def _apply_muscles(self) -> None:
         tq = self._muscle_torques()
         ctrl = self.data.ctrl
-        for i, a in enumerate(self._muscle_ctrl):
+        for i, a in enumerate(self.muscle_actuators):
             ctrl[a] = tq[i]
 
     def _apply_external(self) -> None:

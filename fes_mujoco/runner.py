@@ -67,9 +67,11 @@ class Run:
 
 
 def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplate | None = None,
-            progress=None, rrd: Path | None = None, resolve: bool = False) -> Run:
+            progress=None, rrd: Path | None = None, resolve: bool = False,
+            compiled: bool | None = None) -> Run:
     """Build the plant, scenario and controller, run the closed loop, score it; with ``rrd``,
-    write the rerun recording there too (also when the run stopped early)."""
+    write the rerun recording there too (also when the run stopped early). ``compiled``: which
+    loop (see ``run_closed_loop``; the same trace either way)."""
     setup_start = time.perf_counter()
     subject = subject or default_subject()
     template = template or load_template()
@@ -91,7 +93,8 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     warm_up(plant, controller)
     start = time.perf_counter()
     setup = start - setup_start
-    trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress)
+    trace = run_closed_loop(plant, controller, n, scenario=scenario, progress=progress,
+                            compiled=compiled)
     wall = time.perf_counter() - start
     sim = len(trace.t) * config.control_dt
     metrics = tracking_metrics(trace, template.stride_time)

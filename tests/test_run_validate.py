@@ -137,4 +137,12 @@ def test_bench_json_has_the_spec_fields(tmp_path, monkeypatch):
         ratio = doc["closed_loop_us_per_step"][plant] / doc["bare_us_per_step_by_plant"][plant]
         assert doc["ratio_to_bare"][plant] == pytest.approx(ratio)
     assert doc["controller_step_p99_us"] >= doc["controller_step_median_us"] > 0
+    assert doc["controller_plain_step_p99_us"] >= doc["controller_plain_step_median_us"] > 0
     assert doc["logging_overhead_pct"] > 0
+    assert set(doc["python_loop_us_per_step"]) == {"replayed_grf", "contact"}
+    if doc["loop"].startswith("compiled"):
+        for plant in ("replayed_grf", "contact"):
+            assert 0 < doc["bare_compiled_us_per_step_by_plant"][plant]
+            assert doc["ratio_to_bare_compiled"][plant] == pytest.approx(
+                doc["closed_loop_us_per_step"][plant]
+                / doc["bare_compiled_us_per_step_by_plant"][plant])
