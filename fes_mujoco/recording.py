@@ -1,18 +1,19 @@
 """Rerun recordings of a run (SPEC 11): the only module that imports rerun.
 
-Everything is sent after the run from the trace's arrays, in columns (``send_columns``), so
-logging costs one batch per entity, not one call per step. Timelines: ``sim_time`` (duration)
-and ``step`` (control step). Entity tree::
+Everything is sent after the run from the trace's arrays, in columns (``send_columns``): one
+batch per entity, each entity a few named series (rerun's cost is per batch, not per value).
+Timelines: ``sim_time`` (duration) and ``step`` (control step). Entity tree, with each entity's
+series in brackets::
 
     world/floor, world/leg/{pelvis,thigh,shank,foot}   3D leg (static shapes, poses over time)
     world/grf/{emergent,recorded}                      GRF arrows at the COP (body weights/m)
     world/contacts                                     foot-floor contact points
-    joints/{knee,hip}/{reference,actual,error}         degrees
-    muscles/<muscle>/{stimulation,activation,torque,fatigue}
-    torques/{knee,hip}/{passive,net}, torques/disturbance/{knee,hip}   N·m
-    grf/{x,z}/{emergent,recorded}                      N
-    controller/{knee,hip}/{s,u_eq,u_c,u}, controller/theta_{f,g}_norm
-    metrics/<name>, run/config (text)
+    joints/{knee,hip}           [reference, actual, error]              degrees
+    muscles/<muscle>            [stimulation, activation, torque N·m, fatigue]
+    torques/{knee,hip}          [passive, net]; torques/disturbance [knee, hip]   N·m
+    grf/{x,z}                   [emergent, recorded]                    N
+    controller/{knee,hip}       [s, u_eq, u_c, u]; controller/theta [f_norm, g_norm]
+    metrics (text table), run/config (text)
 
 Recordings of the same scenario on different plants share the application id ``fes_mujoco``
 and the blueprint, so they open side by side.
@@ -76,9 +77,11 @@ class Recorder:
         return [rr.TimeColumn("sim_time", duration=trace.t[every]),
                 rr.TimeColumn("step", sequence=np.arange(len(trace.t))[every])]
 
-    def _series(self, path: str, values: np.ndarray, idx) -> None:
-        self.rec.send_columns(path, indexes=idx,
-                              columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
+    def _series(self, path: str, names: list[str], columns: list[np.ndarray], idx) -> None:
+        """One entity, one batch: the named series side by side."""
+        self.rec.log(path, rr.SeriesLines(names=names), static=True)
+        values = np.column_stack([np.asarray(c, dtype=float) for c in columns])
+        self.rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values))
 
     def write(self, trace: Trace, plant, result: dict) -> Path:
         """Log the run (trace, the plant's subject, the result object) and flush the file."""
@@ -89,39 +92,14 @@ class Recorder:
                                                              "seed", "strides", "config",
                                                              "versions", "stop")}, indent=1)
             + "\n```", media_type=rr.MediaType.MARKDOWN), static=True)
-        deg = np.degrees
-        for j, joint in enumerate(("knee", "hip")):
-            self._series(f"joints/{joint}/reference", deg(trace.q_ref[:, j]), idx)
-            self._series(f"joints/{joint}/actual", deg(trace.q[:, j]), idx)
-            self._series(f"joints/{joint}/error", deg(trace.q_ref[:, j] - trace.q[:, j]), idx)
-        u = trace.u
-        stim = split_stimulations(u)
-        for m, name in enumerate(MUSCLES):
-            self._series(f"muscles/{name}/stimulation", stim[:, m], idx)
-            self._series(f"muscles/{name}/activation", trace.act[:, m], idx)
-            self._series(f"muscles/{name}/torque", trace.torque[:, m], idx)
-            self._series(f"muscles/{name}/fatigue", trace.fatigue[:, m], idx)
-        tq = trace.torque
-        for j, joint in enumerate(("knee", "hip")):
-            self._series(f"torques/{joint}/passive", tq[:, 4 + j], idx)
-            self._series(f"torques/{joint}/net", tq[:, 2 * j] - tq[:, 2 * j + 1] + tq[:, 4 + j],
-                         idx)
-            self._series(f"torques/disturbance/{joint}", trace.external[:, j], idx)
-        for j, axis in enumerate(("x", "z")):
-            self._series(f"grf/{axis}/emergent", trace.grf[:, j], idx)
-            self._series(f"grf/{axis}/recorded", trace.grf_recorded[:, j], idx)
-        for key in ("s", "u_eq", "u_c"):
-            if key in trace.internals:
-                for j, joint in enumerate(("knee", "hip")):
-                    self._series(f"controller/{joint}/{key}", trace.internals[key][:, j], idx)
-        for j, joint in enumerate(("knee", "hip")):
-            self._series(f"controller/{joint}/u", u[:, j], idx)
-        for key in ("theta_f_norm", "theta_g_norm"):
-            if key in trace.internals:
-                self._series(f"controller/{key}", trace.internals[key][:, 0], idx)
-        for name, value in result.get("metrics", {}).items():
-            if isinstance(value, (int, float)) and math.isfinite(value):
-                rec.log(f"metrics/{name}", rr.Scalars(float(value)), static=True)
+        for path, names, columns in series(trace):
+            self._series(path, names, columns, idx)
+        metrics = [(k, v) for k, v in result.get("metrics", {}).items()
+                   if isinstance(v, (int, float)) and math.isfinite(v)]
+        rec.log("metrics", rr.TextDocument(
+            "| metric | value |\n|---|---|\n" + "".join(f"| {k} | {v:.6g} |\n"
+                                                   for k, v in metrics),
+            media_type=rr.MediaType.MARKDOWN), static=True)
         every = slice(None, None, WORLD_EVERY)
         self._world(trace.sliced(every), plant.subject, self._times(trace, every))
         rec.flush()  # blocks until everything is on disk
@@ -171,6 +149,37 @@ class Recorder:
             counts = (~np.isnan(trace.contacts[:, :, 0])).sum(axis=1)
             rec.send_columns("world/contacts", indexes=idx, columns=rr.Points3D.columns(
                 positions=pts[keep], radii=np.full(int(keep.sum()), 0.012)).partition(counts))
+
+
+def series(trace: Trace) -> list[tuple[str, list[str], list[np.ndarray]]]:
+    """(entity path, series names, one array per series) of every time series of a run."""
+    deg, tq, u = np.degrees, trace.torque, trace.u
+    out = [(f"joints/{joint}", ["reference", "actual", "error"],
+            [deg(trace.q_ref[:, j]), deg(trace.q[:, j]), deg(trace.q_ref[:, j] - trace.q[:, j])])
+           for j, joint in enumerate(("knee", "hip"))]
+    stim = split_stimulations(u)
+    out += [(f"muscles/{name}", ["stimulation", "activation", "torque", "fatigue"],
+             [stim[:, m], trace.act[:, m], tq[:, m], trace.fatigue[:, m]])
+            for m, name in enumerate(MUSCLES)]
+    out += [(f"torques/{joint}", ["passive", "net"],
+             [tq[:, 4 + j], tq[:, 2 * j] - tq[:, 2 * j + 1] + tq[:, 4 + j]])
+            for j, joint in enumerate(("knee", "hip"))]
+    out.append(("torques/disturbance", ["knee", "hip"], [trace.external[:, 0],
+                                                         trace.external[:, 1]]))
+    out += [(f"grf/{axis}", ["emergent", "recorded"], [trace.grf[:, j], trace.grf_recorded[:, j]])
+            for j, axis in enumerate(("x", "z"))]
+    inner = trace.internals
+    if all(k in inner for k in ("s", "u_eq", "u_c")):
+        out += [(f"controller/{joint}", ["s", "u_eq", "u_c", "u"],
+                 [inner["s"][:, j], inner["u_eq"][:, j], inner["u_c"][:, j], u[:, j]])
+                for j, joint in enumerate(("knee", "hip"))]
+    else:
+        out += [(f"controller/{joint}", ["u"], [u[:, j]])
+                for j, joint in enumerate(("knee", "hip"))]
+    if "theta_f_norm" in inner:
+        out.append(("controller/theta", ["f_norm", "g_norm"],
+                    [inner["theta_f_norm"][:, 0], inner["theta_g_norm"][:, 0]]))
+    return out
 
 
 def _rotate(q, v):

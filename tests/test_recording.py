@@ -9,26 +9,29 @@ from rerun.chunk import RrdReader
 from fes_mujoco import cli
 from fes_mujoco.runner import RunSpec, execute
 
-EXPECTED = ["/joints/knee/reference", "/joints/knee/actual", "/joints/hip/error",
-            "/muscles/knee_flexor/stimulation", "/muscles/hip_extensor/activation",
-            "/muscles/hip_flexor/torque", "/muscles/knee_extensor/fatigue",
-            "/torques/knee/passive", "/torques/hip/net", "/torques/disturbance/hip",
-            "/grf/z/emergent", "/grf/z/recorded", "/world/grf/emergent", "/world/contacts",
-            "/world/leg/thigh", "/world/leg/shank", "/world/leg/foot", "/world/floor",
-            "/controller/knee/s", "/controller/hip/u_eq", "/controller/knee/u_c",
-            "/controller/theta_g_norm", "/metrics/mae_knee_deg", "/run/config"]
+EXPECTED = ["/joints/knee", "/joints/hip", "/muscles/knee_flexor", "/muscles/knee_extensor",
+            "/muscles/hip_flexor", "/muscles/hip_extensor", "/torques/knee", "/torques/hip",
+            "/torques/disturbance", "/grf/x", "/grf/z", "/world/grf/emergent",
+            "/world/grf/recorded", "/world/contacts", "/world/leg/pelvis", "/world/leg/thigh",
+            "/world/leg/shank", "/world/leg/foot", "/world/floor", "/controller/knee",
+            "/controller/hip", "/controller/theta", "/metrics", "/run/config"]
 
 
-def _series(store, path: str) -> np.ndarray:
-    rows = []
+def _series(store, path: str, name: str) -> np.ndarray:
+    """The series ``name`` of entity ``path``, by step, via its SeriesLines names."""
+    rows, names = [], None
     for ch in store.stream().to_chunks():
-        if ch.entity_path == path:
-            rb = ch.to_record_batch()
-            steps = rb.column("step").to_pylist()
-            values = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
-            rows += list(zip(steps, values, strict=True))
+        if ch.entity_path != path:
+            continue
+        rb = ch.to_record_batch()
+        if "SeriesLines:names" in rb.schema.names:
+            names = rb.column("SeriesLines:names").to_pylist()[0]
+        if "Scalars:scalars" in rb.schema.names:
+            rows += list(zip(rb.column("step").to_pylist(),
+                             rb.column("Scalars:scalars").to_pylist(), strict=True))
     rows.sort()
-    return np.array([v for _, v in rows])
+    j = names.index(name)
+    return np.array([v[j] for _, v in rows])
 
 
 @pytest.fixture(scope="module")
@@ -52,12 +55,19 @@ def test_entity_tree_and_ids(recorded):
 def test_logged_values_equal_the_run(recorded):
     run, reader = recorded
     store = reader.store()
-    knee = _series(store, "/joints/knee/actual")
+    knee = _series(store, "/joints/knee", "actual")
     np.testing.assert_allclose(knee, np.degrees(run.trace.q[:, 0]), rtol=0, atol=1e-12)
-    stim = _series(store, "/muscles/knee_extensor/stimulation")
+    error = _series(store, "/joints/hip", "error")
+    np.testing.assert_allclose(error, np.degrees(run.trace.q_ref[:, 1] - run.trace.q[:, 1]),
+                               rtol=0, atol=1e-12)
+    stim = _series(store, "/muscles/knee_extensor", "stimulation")
     np.testing.assert_allclose(stim, np.clip(-run.trace.u[:, 0], 0, 1), rtol=0, atol=1e-12)
-    hip_dist = _series(store, "/torques/disturbance/hip")
+    fatigue = _series(store, "/muscles/knee_extensor", "fatigue")
+    np.testing.assert_array_equal(fatigue, run.trace.fatigue[:, 1])
+    hip_dist = _series(store, "/torques/disturbance", "hip")
     np.testing.assert_array_equal(hip_dist, run.trace.external[:, 1])
+    u_eq = _series(store, "/controller/hip", "u_eq")
+    np.testing.assert_array_equal(u_eq, run.trace.internals["u_eq"][:, 1])
 
 
 def test_run_without_rrd_writes_nothing(tmp_path, monkeypatch):
