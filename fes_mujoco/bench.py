@@ -106,7 +106,7 @@ def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
     logging = []
     run = None
     for plant in PLANTS:
-        execute(RunSpec(plant=plant, strides=1))  # compile, load caches: untimed
+        _timed_runs(plant, 1, 1, True, True)  # compile, load caches, import rerun: untimed
         run, loops, logs = _timed_runs(plant, strides, repeats, True, True)
         _, py_loops, _ = _timed_runs(plant, strides, repeats, False, False)
         bares = bare_physics(run, repeats)

@@ -104,7 +104,8 @@ def run_cmd(args) -> int:
     print(f"{spec.controller} on {spec.plant}, {spec.scenario}, seed {spec.seed}, "
           f"{run.result['strides']} strides: MAE knee {m.get('mae_knee_deg', math.nan):.2f} deg,"
           f" hip {m.get('mae_hip_deg', math.nan):.2f} deg; ATMA {m.get('atma_pct', math.nan):.1f}"
-          f" %; {run.result['timing']['realtime_factor'] or 0:.1f}x real time")
+          f" %; {run.result['timing']['realtime_factor'] or 0:.1f}x real time "
+          f"({run.result['timing']['loop']} loop)")
     if not run.trace.completed:
         print(f"fes-mujoco: run stopped at t = {run.trace.stop['t']:.4f} s: "
               f"{run.trace.stop['signal']}" + (f"; partial result in {args.json}"
