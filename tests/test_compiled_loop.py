@@ -91,7 +91,8 @@ def _huge_velocity(plant, ctrl):
 @pytest.mark.parametrize("tamper, signal", [(_nan_theta, "controller output not finite"),
                                             (_nan_knee, "knee angle not finite"),
                                             (_huge_velocity, "MuJoCo warning")])
-def test_stops_are_the_same(tamper, signal):
+def test_stops_are_the_same(tamper, signal, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to MUJOCO_LOG.TXT here
     a, pa, _ = _run("replayed_grf", "fixed", False, tamper=tamper)
     b, pb, _ = _run("replayed_grf", "fixed", True, tamper=tamper)
     assert b.stop is not None and b.stop["signal"].startswith(signal)

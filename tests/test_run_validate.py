@@ -98,7 +98,8 @@ def test_divergence_stops_at_once_and_keeps_the_partial_result(tmp_path, monkeyp
     assert r["timing"]["sim_s"] == pytest.approx(0.201)
 
 
-def test_mujoco_warning_stops_the_loop():
+def test_mujoco_warning_stops_the_loop(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to MUJOCO_LOG.TXT here
     plant = make_plant("replayed_grf")
     plant.data.qvel[:] = 1e12  # MuJoCo flags the bad velocity on the next step
 
