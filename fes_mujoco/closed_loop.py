@@ -15,6 +15,7 @@ import numpy as np
 from .plants import FOOTED_PLANTS, Plant
 
 PROGRESS_EVERY = 500  # control steps between progress callbacks
+STATE_NAMES = ("knee angle", "knee velocity", "hip angle", "hip velocity")
 
 
 @dataclass
@@ -113,7 +114,7 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
 
 def _run_compiled(plant, controller, n, scenario, progress) -> Trace:
     """The compiled loop in chunks of PROGRESS_EVERY steps (progress between chunks)."""
-    from .compiled_loop import STATE_NAMES, CompiledLoop
+    from .compiled_loop import CompiledLoop
 
     loop = CompiledLoop(plant, controller, n, scenario)
     i, m, stop = 0, n, None
@@ -167,8 +168,7 @@ def _run_python(plant, controller, n, scenario, progress) -> Trace:
         if footed:
             point_rows.append(points)
         if not (isfinite(x[0]) and isfinite(x[1]) and isfinite(x[2]) and isfinite(x[3])):
-            names = ("knee angle", "knee velocity", "hip angle", "hip velocity")
-            bad = next(nm for nm, v in zip(names, x, strict=True) if not isfinite(v))
+            bad = next(nm for nm, v in zip(STATE_NAMES, x, strict=True) if not isfinite(v))
             u_rows.append((math.nan, math.nan))
             if has_internals:
                 internal_rows.append((math.nan,) * 8)

@@ -37,8 +37,8 @@ REPLAYED, CONTACT = 0, 1  # plant kinds the runner knows
 #       substeps, heel and toe sensor addresses
 # floats: physics dt, fixed hip x and z (replayed_grf), pelvis body x and z offsets (contact),
 #         then pelvis_drive's eight constants
-CODES = {1: "not finite", 2: "controller output not finite", 3: "MuJoCo warning"}
-STATE_NAMES = ("knee angle", "knee velocity", "hip angle", "hip velocity")
+# run() codes: 0 done, 1 a state not finite (detail: which), 2 the command not finite,
+#              3 a MuJoCo warning (detail: which counter)
 
 
 def _libmujoco() -> str:
@@ -219,8 +219,11 @@ def _runner():
 
 
 def supports(plant, controller) -> bool:
-    """Whether this plant and controller can run compiled (MuJoCo plant, compiled AFSMC)."""
-    return (_runner() is not None and isinstance(plant, MujocoPlant)
+    """Whether this plant and controller can run compiled: a replayed_grf or contact plant
+    whose substep is the one the runner copies, and a controller with the compiled step."""
+    substep = getattr(type(plant), "_substep", None)
+    return (_runner() is not None
+            and substep in (ReplayedGrfPlant._substep, ContactPlant._substep)
             and hasattr(controller, "kernel_arrays") and controller.kernel_arrays() is not None)
 
 
@@ -288,7 +291,7 @@ class CompiledLoop:
         self.k = plant.k
 
     def run(self, i0: int, i1: int) -> tuple[int, int, int]:
-        """Control steps i0..i1-1; (code: 0 done, else CODES; step index; detail index)."""
+        """Control steps i0..i1-1; (code, step index, detail index): see the codes above."""
         p = self.plant
         code, i, j, self.k = _RUN(i0, i1, self.k, p.model._address, p.data._address, self.ints,
                                   self.fl, *self.views, self.ref, self.external, self.rows,

@@ -115,6 +115,17 @@ def test_unsupported_plant_runs_in_python_or_refuses_when_asked():
     assert run_closed_loop(plant, ctrl, 5).loop == "python"
     with pytest.raises(RuntimeError, match="compiled loop cannot run analytic"):
         run_closed_loop(make_plant("analytic"), ctrl, 5, compiled=True)
+    # a plant whose substep differs from the one the runner copies stays in Python
+    from fes_mujoco.plants import ReplayedGrfPlant
+
+    class Pushed(ReplayedGrfPlant):
+        def _substep(self):
+            self.external_torque = [1.0, 0.0]
+            super()._substep()
+
+    pushed = Pushed()
+    pushed.reset()
+    assert run_closed_loop(pushed, make_controller("afsmc", pushed), 5).loop == "python"
 
 
 @pytest.mark.parametrize("setup, reason", [
