@@ -183,6 +183,8 @@ ROW_SIZE = 42
 """Length of a parameter row: per joint (knee at 0, hip at 17) its flexor c (3), extensor c (3),
 b (4), x0 and d (6); then the four fatigue gains (34), the physics step h (38), exp(-h/tau_deact)
 (39), 1/tau_act (40) and 1/tau_deact (41)."""
+JOINT_ROW = 17  # floats per joint in a row: c's at 0-5, b at 6-9, x0 at 10, d's at D_AT
+D_AT = 11
 FATIGUE_AT = 34
 
 
@@ -203,7 +205,8 @@ def parameters_from_row(row, tau_act: float, tau_deact: float) -> MuscleParamete
         return JointMuscles(flexor_c=tuple(r[o:o + 3]), extensor_c=tuple(r[o + 3:o + 6]),
                             b=tuple(r[o + 6:o + 10]), x0=r[o + 10], d=tuple(r[o + 11:o + 17]))
 
-    return MuscleParameters(knee=joint(0), hip=joint(17), tau_act=tau_act, tau_deact=tau_deact,
+    return MuscleParameters(knee=joint(0), hip=joint(JOINT_ROW), tau_act=tau_act,
+                            tau_deact=tau_deact,
                             fatigue=tuple(r[FATIGUE_AT:FATIGUE_AT + 4]))
 
 
@@ -215,7 +218,7 @@ def muscle_step(row, act, u_knee, u_hip, xk, xdk, xh, xdh, out) -> None:
     with the stimulation held (exact zero-order-hold solution). Plain indexing only, so the same
     function runs on lists in Python and compiled on arrays (``compiled_loop``)."""
     for j in range(2):
-        o = 17 * j
+        o = JOINT_ROW * j
         if j == 0:
             xx, xd = xk, xdk
         else:

@@ -13,7 +13,9 @@ from scipy.signal import butter, lfilter
 
 from . import analytic
 from .muscles import (
+    D_AT,
     FATIGUE_AT,
+    JOINT_ROW,
     MuscleParameters,
     parameter_row,
     passive_resistance,
@@ -139,8 +141,9 @@ class Scenario:
         if self.variation is not None:
             f = 1.0 + VARIATION * self.variation
             for j in range(2):  # c's (6) and d's (6) of each joint, in the row's layout
-                rows[:, 17 * j:17 * j + 6] *= f[:, 12 * j:12 * j + 6]
-                rows[:, 17 * j + 11:17 * j + 17] *= f[:, 12 * j + 6:12 * j + 12]
+                o = JOINT_ROW * j
+                rows[:, o:o + 6] *= f[:, 12 * j:12 * j + 6]
+                rows[:, o + D_AT:o + D_AT + 6] *= f[:, 12 * j + 6:12 * j + 12]
         if self.fatigue:
             gain = [FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / FATIGUE_TAU_S)
                     for t in times]

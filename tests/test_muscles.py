@@ -154,3 +154,15 @@ def test_mujoco_actuator_path_equals_reference():
             act = [mu.activation_step(s, a, plant.dt) for s, a in zip(stim, act, strict=True)]
     assert m.nu >= 6
     assert worst <= 1e-12
+
+
+def test_parameter_row_round_trip():
+    """The flat row the kernel reads holds exactly the parameters (and the bank gives them back)."""
+    p = mu.muscle_parameters(80.0, 1.85, 0.6)
+    p = mu.MuscleParameters(knee=p.knee, hip=p.hip, fatigue=(0.9, 0.8, 0.7, 0.6))
+    row = mu.parameter_row(p, 0.0005)
+    assert len(row) == mu.ROW_SIZE
+    assert mu.parameters_from_row(row, p.tau_act, p.tau_deact) == p
+    bank = mu.MuscleBank(mu.muscle_parameters(58.0, 1.76, 0.7), 0.0005)
+    bank.set_row(row)
+    assert bank.params == p and bank.fatigue == (0.9, 0.8, 0.7, 0.6)
