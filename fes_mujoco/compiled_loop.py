@@ -249,7 +249,7 @@ class CompiledLoop:
 
     def __init__(self, plant: MujocoPlant, controller, n: int, scenario) -> None:
         m, d = plant.model, plant.data
-        self.plant, self.controller, self.n = plant, controller, n
+        self.plant, self.controller = plant, controller
         nsub = plant.n_substeps
         plant.prepare(n)
         self.ref = plant.ref.matrix()

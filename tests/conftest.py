@@ -16,6 +16,21 @@ RECORDING = SHARED_DATA / "opensim_subject01"
 
 
 @pytest.fixture(scope="session")
+def run_python():
+    """Run Python code in a fresh interpreter (to hide numba or set the environment before
+    import); returns its stdout, failing the test with its stderr if it exits non-zero."""
+    import subprocess
+    import sys
+
+    def run(code: str) -> str:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    return run
+
+
+@pytest.fixture(scope="session")
 def subject():
     return default_subject()
 

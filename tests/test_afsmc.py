@@ -141,19 +141,14 @@ def test_compiled_step_equals_plain_step():
                                    atol=1e-9)
 
 
-def test_without_numba_the_plain_path_runs():
+def test_without_numba_the_plain_path_runs(run_python):
     code = ("import sys; sys.modules['numba'] = None; "
             "from controllers import _jit; from controllers.afsmc import Afsmc; "
             "from controllers.fuzzy import FuzzyPartition; "
             "a = Afsmc(FuzzyPartition.uniform([0, -1, 0, -1], [1, 1, 1, 1], 3)); "
             "u = a.step(0.0, (0.1, 0.0, 0.2, 0.0), ((0.2, 0.1), (0, 0), (0, 0))); "
             "assert _jit.KERNEL is None and a._kernel is None and len(u) == 2; print(_jit.REASON)")
-    import subprocess
-    import sys
-
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert "numba not installed" in out.stdout
+    assert "numba not installed" in run_python(code)
 
 
 def test_a_failing_compiled_step_falls_back_to_the_plain_one(monkeypatch):

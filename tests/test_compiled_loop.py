@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import fields
 
 import numpy as np
@@ -131,16 +129,14 @@ def test_unsupported_plant_runs_in_python_or_refuses_when_asked():
 @pytest.mark.parametrize("setup, reason", [
     ("import os; os.environ['FES_MUJOCO_JIT'] = '0'", "FES_MUJOCO_JIT=0"),
     ("import sys; sys.modules['numba'] = None", "unavailable")])
-def test_without_the_compiled_path_the_python_loop_runs(setup, reason):
+def test_without_the_compiled_path_the_python_loop_runs(setup, reason, run_python):
     code = (f"{setup}\n"
             "from fes_mujoco.runner import RunSpec, execute\n"
             "from fes_mujoco import compiled_loop\n"
             "r = execute(RunSpec(strides=1))\n"
             "m = r.result['metrics']\n"
             "print(r.trace.loop, '|', compiled_loop.REASON, '|', repr(m['mae_mean_deg']))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    loop, why, mae = (s.strip() for s in out.stdout.strip().split("|"))
+    loop, why, mae = (s.strip() for s in run_python(code).strip().split("|"))
     assert loop == "python" and reason in why
     from fes_mujoco.runner import RunSpec, execute
 
