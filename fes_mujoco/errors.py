@@ -18,10 +18,12 @@ EXIT_ENVIRONMENT = 3  # disk, permissions, a lock
 EXIT_INTERNAL = 4  # an unexpected exception (a bug): traceback in a log file
 
 
-def _where(path, line, column) -> str:
+def _where(path, line, column, row=None) -> str:
     where = []
     if path is not None:
         where.append(str(path))
+    if row is not None:
+        where.append(f"row {row}")
     if line is not None:
         where.append(f"line {line}")
     if isinstance(column, int):
@@ -34,8 +36,9 @@ def _where(path, line, column) -> str:
 class InputError(ValueError):
     """A user-supplied file or value is malformed.
 
-    The message reads ``FILE, line N, column 'C': what was wrong; expected ...`` with the parts
-    that are known (an int column is a character position, a str one a column's name); the CLI
+    The message reads ``FILE, row R, line N, column 'C': what was wrong; expected ...`` with the
+    parts that are known (``row``: a patient table's row, counted from 1; an int column is a
+    character position, a str one a column's name); the CLI
     prints it as one line and exits 2.
     """
 
@@ -49,13 +52,15 @@ class InputError(ValueError):
         line: int | None = None,
         column: str | int | None = None,
         expected: str | None = None,
+        row: int | None = None,
     ) -> None:
         self.path = None if path is None else str(path)
         self.line = line
         self.column = column
+        self.row = row
         self.problem = problem
         self.expected = expected
-        where = _where(self.path, line, column)
+        where = _where(self.path, line, column, row)
         text = (where + ": " if where else "") + problem
         if expected:
             text += f"; expected {expected}"

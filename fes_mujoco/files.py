@@ -36,8 +36,10 @@ TMP_PREFIX = ".fes-tmp."  # temporary files of an atomic write, beside their tar
 # some 1.8 h), a 1 kHz OpenSim GRF file about 0.2 kB a row (some 5 min); subjects and templates
 # are a few kB; an optimal-control cache entry for 25 strides is 0.3 MB.
 # A manifest lists a few hundred files; a part's result is a run's JSON (tens of kB).
-# A scaled OpenSim model (.osim) is some 0.1-1 MB of XML.
+# A scaled OpenSim model (.osim) is some 0.1-1 MB of XML. A patient table is about 0.3 kB a
+# patient (64 MB: some 200,000 patients).
 MAX_INPUT_BYTES = {"recording": 64 * MIB, "subject": 1 * MIB, "template": 1 * MIB,
+                   "patients": 64 * MIB,
                    "model": 16 * MIB, "cache": 64 * MIB, "manifest": 16 * MIB,
                    "result": 256 * MIB}
 INPUT_LIMIT_ENV = "FES_MUJOCO_MAX_INPUT_MB"  # overrides every limit above, MB

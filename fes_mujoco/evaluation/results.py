@@ -20,7 +20,17 @@ RESULT_VERSION = 2  # bump when a field's name or meaning changes
 
 
 def versions() -> dict[str, str]:
-    """Versions of the packages a result depends on, and Python's."""
+    """Versions of the packages a result depends on, and Python's (the installed metadata is
+    read once a process: 18 ms a call)."""
+    out = dict(_distributions())
+    from controllers import _jit
+
+    out["afsmc_step"] = "plain Python" if _jit.kernel() is None else f"compiled ({_jit.reason()})"
+    return out
+
+
+@functools.cache
+def _distributions() -> dict[str, str]:
     out = {"python": platform.python_version(), "result_format": str(RESULT_VERSION)}
     for dist in ("fes-mujoco", "mujoco", "numpy", "scipy", "dm-control", "rerun-sdk", "casadi",
                  "numba"):
@@ -28,9 +38,6 @@ def versions() -> dict[str, str]:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
             out[dist] = "not installed"
-    from controllers import _jit
-
-    out["afsmc_step"] = "plain Python" if _jit.kernel() is None else f"compiled ({_jit.reason()})"
     return out
 
 

@@ -7,6 +7,7 @@ vectorised blocks and kept as Python lists, so a step reads floats, not numpy sc
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ from fes_mujoco.gait.template import GaitTemplate
 from fes_mujoco.patient.subject import Subject
 
 BLOCK_S = 2.0  # s of reference evaluated at a time
+CACHED_BLOCKS = 16  # template blocks kept per process (about 0.6 MB each at 0.5 ms)
 HIP_REFERENCES = ("thigh", "hip_flexion")  # template channel tracked as the hip angle
 FIELDS = ("knee", "knee_d", "knee_dd", "hip", "hip_d", "hip_dd", "hip_x", "hip_vx", "hip_ax",
           "hip_z", "hip_vz", "hip_az", "grf_x", "grf_z", "cop_rel", "ankle", "ankle_d", "ankle_dd")
@@ -96,26 +98,58 @@ class ReferenceTable:
         return self._matrix
 
     def sample(self, t) -> dict:
-        """Every field at times t (s), as arrays."""
-        tp, s = self.template, self.scaling
+        """Every field at times t (s), as arrays: the template's channels (``template_values``,
+        shared by every subject on that template) scaled to the subject."""
+        s = self.scaling
+        raw = template_values(self.template, self.hip_reference, t)
         out = {}
-        for name, channel in (("knee", "knee"), ("hip", self.hip_reference)):
-            out[name], out[name + "_d"], out[name + "_dd"] = tp.values(channel, t)
+        for name in ("knee", "hip"):
+            out[name], out[name + "_d"], out[name + "_dd"] = raw[name]
         for axis in ("x", "z"):
-            x, v, a = tp.values(f"hip_{axis}", t)
+            x, v, a = raw[f"hip_{axis}"]
             out[f"hip_{axis}"] = s.length * x
             out[f"hip_v{axis}"] = s.length * v
             out[f"hip_a{axis}"] = s.length * a
         if self.frame_speed:
             out["hip_x"] = out["hip_x"] + self.frame_speed * np.asarray(t, dtype=float)
             out["hip_vx"] = out["hip_vx"] + self.frame_speed
-        out["grf_x"] = s.force * tp.value("grf_x", t)
-        out["grf_z"] = s.force * tp.value("grf_z", t)
-        out["cop_rel"] = s.length * tp.value("cop_rel", t)
+        out["grf_x"] = s.force * raw["grf_x"]
+        out["grf_z"] = s.force * raw["grf_z"]
+        out["cop_rel"] = s.length * raw["cop_rel"]
         if self.has_ankle:
-            out["ankle"], out["ankle_d"], out["ankle_dd"] = tp.values("ankle", t)
+            out["ankle"], out["ankle_d"], out["ankle_dd"] = raw["ankle"]
         else:
             t = np.asarray(t, dtype=float)
             out["ankle"] = np.full(t.shape, self._ankle_held)
             out["ankle_d"], out["ankle_dd"] = np.zeros(t.shape), np.zeros(t.shape)
         return out
+
+
+_BLOCKS: OrderedDict = OrderedDict()  # (id(template), hip reference, times) -> (template, values)
+
+
+def template_values(template: GaitTemplate, hip_reference: str, t) -> dict:
+    """The template's channels at times t (s), unscaled: angles with two derivatives, the hip
+    path with two, GRF and COP. The last CACHED_BLOCKS answers are kept per process, so runs of
+    many subjects on one template (a cohort) evaluate its Fourier series once per block; the
+    arrays are read-only (the same floats as evaluating afresh)."""
+    t = np.asarray(t, dtype=float)
+    key = (id(template), hip_reference, len(t), float(t[0]) if len(t) else 0.0,
+           float(t[-1]) if len(t) else 0.0)
+    hit = _BLOCKS.get(key)
+    if hit is not None and hit[0] is template and np.array_equal(hit[1], t):
+        _BLOCKS.move_to_end(key)
+        return hit[2]
+    out = {name: tuple(template.values(channel, t)) for name, channel in (
+        ("knee", "knee"), ("hip", hip_reference), ("hip_x", "hip_x"), ("hip_z", "hip_z"))}
+    for name in ("grf_x", "grf_z", "cop_rel"):
+        out[name] = template.value(name, t)
+    if "ankle" in template.channels:
+        out["ankle"] = tuple(template.values("ankle", t))
+    for value in out.values():
+        for a in (value if isinstance(value, tuple) else (value,)):
+            a.flags.writeable = False
+    _BLOCKS[key] = (template, t.copy(), out)
+    while len(_BLOCKS) > CACHED_BLOCKS:
+        _BLOCKS.popitem(last=False)
+    return out

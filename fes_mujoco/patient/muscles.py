@@ -93,13 +93,20 @@ def strength_scale(mass_kg: float, height_m: float, fes_strength: float) -> floa
     return size * fes_strength / TABLE_FES_STRENGTH
 
 
-def muscle_parameters(mass_kg: float, height_m: float, fes_strength: float) -> MuscleParameters:
-    """SPEC 3.1 parameters with the torque-angle polynomials scaled to a body."""
+ELASTIC_D = (0, 2, 4)  # indices of eq 30's elastic terms d1, d3, d5 (passive_scale scales them)
+
+
+def muscle_parameters(mass_kg: float, height_m: float, fes_strength: float,
+                      passive_scale: float = 1.0) -> MuscleParameters:
+    """SPEC 3.1 parameters with the torque-angle polynomials scaled to a body; the passive
+    tissue's elastic terms times ``passive_scale`` (1: Riener & Edrich's adults, unchanged)."""
     k = strength_scale(mass_kg, height_m, fes_strength)
 
     def scaled(j: JointMuscles) -> JointMuscles:
+        d = j.d if passive_scale == 1.0 else tuple(
+            passive_scale * x if i in ELASTIC_D else x for i, x in enumerate(j.d))
         return replace(j, flexor_c=tuple(k * c for c in j.flexor_c),
-                       extensor_c=tuple(k * c for c in j.extensor_c))
+                       extensor_c=tuple(k * c for c in j.extensor_c), d=d)
 
     return MuscleParameters(knee=scaled(NOMINAL_KNEE), hip=scaled(NOMINAL_HIP))
 

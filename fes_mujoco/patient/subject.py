@@ -24,12 +24,15 @@ TOML format (only ``mass_kg`` and ``height_m`` are required)::
     knee_max_rad = 2.4435          # thigh (hip) -40..110 deg
     hip_min_rad = -0.6981
     hip_max_rad = 1.9199
+    fatigue_tau_s = 30.0           # the muscles' fatigue time constant (SPEC 8's fatigue)
+    passive_scale = 1.0            # factor on the passive tissue's elastic terms (spasticity)
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import tomllib
 from dataclasses import dataclass, fields, replace
@@ -59,6 +62,7 @@ WINTER_FOOT_GYRATION = 0.475  # of the ankle-to-toe length, about the COM
 # Range of motion (SPEC 3): joint stops, a patient parameter.
 KNEE_STOPS_RAD = (math.radians(-5.0), math.radians(140.0))  # knee flexion
 HIP_STOPS_RAD = (math.radians(-40.0), math.radians(110.0))  # thigh (hip) flexion
+FATIGUE_TAU_S = 30.0  # s, SPEC 8's fatigue time constant: 0.5 + 0.5 exp(-t / 30 s)
 # Heel and toe contact points as fractions of foot length behind/ahead of the ankle; they give
 # 6 cm and 20 cm for the shared subject's 29.2 cm foot (SPEC 4.3).
 HEEL_FRACTION = 0.206
@@ -100,6 +104,11 @@ class Subject:
     """Hip (thigh) stop in extension, rad."""
     hip_max_rad: float = HIP_STOPS_RAD[1]
     """Hip (thigh) stop in flexion, rad."""
+    fatigue_tau_s: float = FATIGUE_TAU_S
+    """Time constant of the muscles' fatigue in the ``fatigue`` scenario, s (SPEC 8: 30 s)."""
+    passive_scale: float = 1.0
+    """Factor on the elastic terms (d1, d3, d5) of eq 30's passive tissue: 1 = Riener &
+    Edrich's adults, > 1 a stiffer (spastic) leg."""
     source: str = "in code"
 
     def __post_init__(self) -> None:
@@ -184,18 +193,22 @@ _BOUNDS = {
     "knee_max_rad": (1.0, 3.0, "rad"),
     "hip_min_rad": (-1.5, 0.0, "rad"),
     "hip_max_rad": (0.5, 2.5, "rad"),
+    "fatigue_tau_s": (1.0, 3600.0, "s"),
+    "passive_scale": (0.1, 10.0, ""),
 }
 BOUNDS = _BOUNDS  # public: a gait template's body mass and leg length are held to them too
 
 
-def validate(subject: Subject, path: str | Path | None = None, lines: dict | None = None) -> None:
-    """Raise InputError for a non-physical subject (non-finite, non-positive, out of range)."""
+def validate(subject: Subject, path: str | Path | None = None, lines: dict | None = None,
+             row: int | None = None) -> None:
+    """Raise InputError for a non-physical subject (non-finite, non-positive, out of range);
+    ``lines``: each field's line in the file, ``row``: the subject's row of a patient table."""
     lines = lines or {}
     for name, (lo, hi, unit) in _BOUNDS.items():
         value = getattr(subject, name)
         if value is None:
             continue
-        where = {"path": path, "line": lines.get(name), "column": name}
+        where = {"path": path, "line": lines.get(name), "column": name, "row": row}
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"{name} is {value!r}", expected="a number", **where)
         if not math.isfinite(value):
@@ -205,11 +218,12 @@ def validate(subject: Subject, path: str | Path | None = None, lines: dict | Non
                              expected=f"{lo} to {hi} {unit}", **where)
     if not subject.foot_mass < subject.shank_foot_mass:
         raise InputError(f"the foot ({subject.foot_mass} kg) weighs as much as shank and foot "
-                         f"({subject.shank_foot_mass} kg)", path=path,
+                         f"({subject.shank_foot_mass} kg)", path=path, row=row,
                          line=lines.get("foot_mass_kg"), column="foot_mass_kg",
                          expected="a foot lighter than shank and foot together")
     if subject.thigh_mass + subject.shank_foot_mass >= subject.mass_kg:
         raise InputError("the leg segments weigh as much as the whole body", path=path,
+                         row=row, line=lines.get("mass_kg"),
                          expected="thigh and shank+foot mass below the body mass")
 
 
@@ -261,7 +275,7 @@ def _load_toml(path: Path, text: str | None = None) -> Subject:
     return _build(values, path, lines)
 
 
-def _build(values: dict, path: Path, lines: dict) -> Subject:
+def _build(values: dict, path: Path, lines: dict, row: int | None = None) -> Subject:
     values.setdefault("name", path.stem)
     values["source"] = str(path)
     for name, value in values.items():
@@ -270,8 +284,45 @@ def _build(values: dict, path: Path, lines: dict) -> Subject:
     probe = Subject.__new__(Subject)  # validate with line numbers before the dataclass does
     for f in fields(Subject):
         object.__setattr__(probe, f.name, values.get(f.name, f.default))
-    validate(probe, path, lines)
+    validate(probe, path, lines, row)
     return Subject(**values)
+
+
+SUBJECT_FIELDS = tuple(f.name for f in fields(Subject) if f.name != "source")
+"""The fields a subject file (or a row of a patient table) may set."""
+
+
+def subject_from_row(values: dict, path: str | Path, row: int, line: int | None = None,
+                     ) -> Subject:
+    """A subject from one row of a patient table (field -> value, numbers or text): the subject
+    file's checks and errors, naming the table, the row (and its ``line`` in a text file) and
+    the field. Empty cells (None or "") leave a field to its default."""
+    path = Path(path)
+    known = set(SUBJECT_FIELDS)
+    out: dict = {}
+    for name, raw in values.items():
+        if name not in known:
+            raise InputError(f"unknown field '{name}'", path=path, row=row, line=line,
+                             column=name, expected="one of " + ", ".join(sorted(known)))
+        if raw is None or (isinstance(raw, float) and math.isnan(raw)) or (
+                isinstance(raw, str) and not raw.strip()):
+            continue
+        if name == "name":
+            out[name] = str(raw).strip()
+            continue
+        if isinstance(raw, str):
+            try:
+                raw = float(raw)
+            except ValueError:
+                raise InputError(f"{name} is {raw!r}", path=path, row=row, line=line,
+                                 column=name, expected="a number") from None
+        out[name] = raw
+    for required in ("mass_kg", "height_m"):
+        if required not in out:
+            raise InputError(f"no {required}", path=path, row=row, line=line, column=required,
+                             expected="mass_kg and height_m in every row")
+    out.setdefault("name", f"{path.stem} row {row}")
+    return _build(out, path, {name: line for name in out}, row)
 
 
 def _load_segments_csv(path: Path, text: str) -> Subject:
@@ -338,6 +389,19 @@ def _load_segments_csv(path: Path, text: str) -> Subject:
             raise InputError(f"no row for quantity '{quantity}'", path=path, column="quantity",
                              expected=f"a '{quantity}' row")
     return _build(values, path, lines)
+
+
+def subject_toml(subject: Subject) -> str:
+    """The subject as a subject file (TOML, every field set; floats as Python writes them, so
+    ``load_subject`` reads back the same numbers)."""
+    lines = [f"# {subject.source}", "[subject]"]
+    for name in SUBJECT_FIELDS:
+        value = getattr(subject, name)
+        if value is None:
+            continue
+        lines.append(f"{name} = {value!r}" if not isinstance(value, str)
+                     else f"{name} = {json.dumps(value)}")
+    return "\n".join(lines) + "\n"
 
 
 def default_subject() -> Subject:

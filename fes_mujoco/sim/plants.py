@@ -121,7 +121,8 @@ class Plant:
         self.dt = self.config.physics_dt
         self.geometry = leg_geometry(self.subject)
         params = muscles or muscle_parameters(self.subject.mass_kg, self.subject.height_m,
-                                              self.subject.fes_strength)
+                                              self.subject.fes_strength,
+                                              self.subject.passive_scale)
         self.muscles = MuscleBank(params, self.dt)
         self.ref = ReferenceTable(self.template, self.subject, self.dt,
                                   self.config.hip_reference)

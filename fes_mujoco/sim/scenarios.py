@@ -24,6 +24,7 @@ from fes_mujoco.patient.muscles import (
     torque_velocity_extensor,
     torque_velocity_flexor,
 )
+from fes_mujoco.patient.subject import FATIGUE_TAU_S
 from fes_mujoco.sim.plants import Plant
 
 NOISE_LEVELS = ("paper", "strict", "off")
@@ -43,7 +44,7 @@ DISTURBANCE_WINDOWS = ((1.0, 1.2 / 1.3, -1.0), (2.885, 1.2 / 1.3, 1.0))
 VARIATION = 0.8  # time_varying: every c and d within ±80 % of nominal
 VARIATION_MAX_HZ = 0.5  # highest frequency in the smooth random variation
 FATIGUE_FLOOR = 0.5  # muscle gain tends to 50 %
-FATIGUE_TAU_S = 30.0  # s
+# FATIGUE_TAU_S (30 s, SPEC 8) is the subject's default: each subject has its fatigue_tau_s
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,8 @@ class ScenarioSpec:
     varies_parameters: bool = False
     """Every c and d follows a smooth random variation within ±VARIATION of nominal."""
     fatigue: bool = False
-    """The muscles' gain decays to FATIGUE_FLOOR with FATIGUE_TAU_S."""
+    """The muscles' gain decays to FATIGUE_FLOOR with the subject's fatigue_tau_s (SPEC 8:
+    FATIGUE_TAU_S)."""
     pushes: bool = False
     """Hip pushes in DISTURBANCE_WINDOWS at SPEC 8's magnitude rule."""
 
@@ -320,6 +322,8 @@ class Scenario:
     variation: np.ndarray | None = None
     """(n, 24) time_varying factors in [-1, 1]: per joint (knee, hip) its 3 + 3 c's and 6 d's."""
     fatigue: bool = False
+    fatigue_tau_s: float = FATIGUE_TAU_S
+    """The fatigue's time constant, s (the subject's)."""
     external: np.ndarray | None = None
     """(n, 2) joint torque added to the plant (knee, hip), N·m: noise plus disturbance."""
     muscle_rows: np.ndarray | None = None
@@ -379,7 +383,7 @@ class Scenario:
                 rows[:, o:o + 6] *= f[:, 12 * j:12 * j + 6]
                 rows[:, o + D_AT:o + D_AT + 6] *= f[:, 12 * j + 6:12 * j + 12]
         if self.fatigue:
-            gain = [FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / FATIGUE_TAU_S)
+            gain = [FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-t / self.fatigue_tau_s)
                     for t in times]
             rows[:, FATIGUE_AT:FATIGUE_AT + 4] = np.asarray(gain)[:, None]
         self.muscle_rows = rows
@@ -412,8 +416,8 @@ def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None
     torque, white_sd = process_noise(rng, n, dt, peak_reference_torques(plant), noise)
     variation = smooth_variation(rng, np.arange(n) * dt, 24) if spec.varies_parameters else None
     scenario = Scenario(name, torque, plant.muscles.params, variation, spec.fatigue,
-                        noise_level=noise, noise_white_sd=(float(white_sd[0]),
-                                                           float(white_sd[1])))
+                        fatigue_tau_s=plant.subject.fatigue_tau_s, noise_level=noise,
+                        noise_white_sd=(float(white_sd[0]), float(white_sd[1])))
     if spec.pushes:
         demands = window_demands(plant)
         rule = scenario.rule = disturbance_rule(plant, demands)

@@ -287,7 +287,6 @@ def capacity_notes(subject, template, seeds=(0,), strides=None) -> list[str]:
     from fes_mujoco.sim.scenarios import (
         DISTURBANCE_REACH_SHARE,
         FATIGUE_FLOOR,
-        FATIGUE_TAU_S,
         NOISE_FRACTION,
         demand_along_run,
         make_scenario,
@@ -320,14 +319,15 @@ def capacity_notes(subject, template, seeds=(0,), strides=None) -> list[str]:
     need = required_activation(plant)
     top = need.max(axis=0)
     end = STRIDES["fatigue"] * plant.template.stride_time
-    gain_end = FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-end / FATIGUE_TAU_S)
+    tau = plant.subject.fatigue_tau_s
+    gain_end = FATIGUE_FLOOR + (1 - FATIGUE_FLOOR) * math.exp(-end / tau)
     lines.append("Least activation that produces the reference's inverse-dynamics torque "
                  "(one muscle of a pair at a time, no noise): peak "
                  + ", ".join(f"{m} {a:.2f}" for m, a in zip(MUSCLES, top, strict=True))
                  + f"; mean of the four {100 * need.mean():.1f} % (the floor under ATMA).")
     worst = float(top.max())
     if worst / gain_end > 1:
-        t_out = -FATIGUE_TAU_S * math.log((worst - FATIGUE_FLOOR) / (1 - FATIGUE_FLOOR)) \
+        t_out = -tau * math.log((worst - FATIGUE_FLOOR) / (1 - FATIGUE_FLOOR)) \
             if worst > FATIGUE_FLOOR else math.inf
         name = MUSCLES[int(top.argmax())]
         lines.append(f"Fatigue: the gain is {gain_end:.2f} after {STRIDES['fatigue']} strides "
