@@ -242,7 +242,8 @@ def validate_cmd(args) -> int:
                              resolve=args.resolve, envelope=not args.no_envelope,
                              ablations=not args.no_ablations, controllers=controllers,
                              timeseries=args.timeseries, inputs=_inputs(args),
-                             max_memory_gb=args.max_memory_gb)
+                             max_memory_gb=args.max_memory_gb, workers=args.workers,
+                             scheduler=args.scheduler)
     print(f"wrote {args.out / 'results.json'} ({len(results)} runs; flat: results.parquet, "
           f"results.csv), {args.out / 'checks.json'} and {args.out / 'report.md'} in "
           f"{time.perf_counter() - start:.0f} s; "
@@ -270,12 +271,41 @@ def compare_contact_cmd(args) -> int:
     return code
 
 
+def cohort_cmd(args) -> int:
+    from fes_mujoco.patient.population import load_patients, sample_patients
+    from fes_mujoco.studies.cohort import cohort
+
+    if args.patients_file is not None:
+        patients = load_patients(args.patients_file)
+    else:
+        patients = sample_patients(args.patients, args.population_seed)
+    subject = _subject(args)  # with --gait: the recording's own subject (GRF per body mass)
+    template = _template(args, subject)
+    scenarios = SCENARIOS if "all" in args.scenario else tuple(dict.fromkeys(args.scenario))
+    reproduce = "".join(f" --gait {g}" for g in args.gait) if args.gait else ""
+    start = time.perf_counter()
+    summary = cohort(args.out, patients, scenarios, args.controller, args.plant, args.seeds,
+                     args.strides, template, workers=args.workers, scheduler=args.scheduler,
+                     batch_runs=args.batch_runs, traces=args.traces, rrd_worst=args.rrd_worst,
+                     force=args.force, convergence=args.convergence, command=_command_line(),
+                     inputs=_inputs(args), max_memory_gb=args.max_memory_gb,
+                     reproduce=reproduce)
+    shares = "; ".join(f"{s}: {100 * v['meet_mae_share']:.1f} % of patients meet the paper's "
+                       f"mean MAE" for s, v in summary["shares"].items()
+                       if v["meet_mae_share"] is not None)
+    print(f"wrote {args.out / 'runs.parquet'} ({summary['runs']} runs, "
+          f"{summary['resumed_batches']} of {summary['batches']} batches resumed) and "
+          f"{args.out / 'report.md'} in {time.perf_counter() - start:.1f} s on "
+          f"{summary['workers']} worker(s); {shares}")
+    return 0
+
+
 def bench_cmd(args) -> int:
     from fes_mujoco.studies.bench import bench
     from fes_mujoco.studies.io import write_json
 
     _output_file(args.json, "--json")
-    doc = bench(strides=args.strides, repeats=args.repeats)
+    doc = bench(strides=args.strides, repeats=args.repeats, cohort_patients=args.cohort_patients)
     if args.json:
         write_json(args.json, doc)
         print(f"wrote {args.json}")
@@ -334,6 +364,7 @@ _CONTROL_DT = _number(float, *limits.CONTROL_DT_S, "s")
 _MEMORY_GB = _number(float, 0.001, 1e6, "GB")
 _SEEDS = _number(int, *limits.SEEDS)
 _DISTURBANCE_NM = _number(float, *limits.DISTURBANCE_NM, "N·m")
+_WORKERS = _number(int, *limits.WORKERS)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -424,6 +455,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--controllers", nargs="+", metavar="NAME", choices=controller_names(),
                    help="of the built-in controllers only these (and their ablation rows); "
                         "default: all")
+    v.add_argument("--workers", type=_WORKERS, default=None,
+                   help="local Dask workers for the runs (default: one per core; 0: in this "
+                   "process)")
+    v.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster (tcp://HOST:8786) instead")
     v.set_defaults(func=validate_cmd, output_folder="out")
     cc = sub.add_parser("compare-contact", parents=[common, memory],
                         help="replayed GRF against real foot contact (SPEC 4.4)")
@@ -436,10 +472,47 @@ def build_parser() -> argparse.ArgumentParser:
                     help=CONTROLLER_HELP + " (not an open-loop one)")
     cc.add_argument("--no-figures", action="store_true")
     cc.set_defaults(func=compare_contact_cmd, output_folder="out")
+    co = sub.add_parser("cohort", parents=[common, memory],
+                        help="virtual patients x scenarios x seeds on Dask, resumable, into "
+                        "runs.parquet and report.md")
+    who = co.add_mutually_exclusive_group()
+    who.add_argument("--patients", type=_number(int, *limits.PATIENTS), default=100,
+                     help="patients drawn from the population model (patient/population.py); "
+                     "{:d} to {:d}, default 100".format(*limits.PATIENTS))
+    who.add_argument("--patients-file", type=Path, metavar="FILE.csv|FILE.parquet",
+                     help="your patient table: a row per patient, the subject file's fields "
+                     "as columns (optional patient and sex)")
+    co.add_argument("--population-seed", type=int, default=0,
+                    help="seed of the population model (patient i is the same for any N)")
+    co.add_argument("--scenario", nargs="+", default=["fixed"], choices=("all",) + SCENARIOS,
+                    metavar="NAME", help="scenarios (SPEC 8) or all; default fixed")
+    co.add_argument("--controller", default="afsmc", metavar="NAME|MODULE:FACTORY",
+                    help=CONTROLLER_HELP)
+    co.add_argument("--plant", default="replayed_grf", choices=plant_names(mujoco=True))
+    co.add_argument("--seeds", type=_SEEDS, default=1, help="seeds 0..N-1 per patient")
+    co.add_argument("--strides", type=_STRIDES, help="default: the scenario's (SPEC 8)")
+    co.add_argument("--out", type=Path, default=Path("logs/cohort"))
+    co.add_argument("--workers", type=_WORKERS, default=None,
+                    help="local Dask workers (default: one per core; 0: in this process)")
+    co.add_argument("--scheduler", metavar="ADDRESS",
+                    help="use an existing Dask cluster (tcp://HOST:8786) instead")
+    co.add_argument("--batch-runs", type=_number(int, *limits.BATCH_RUNS), default=25,
+                    help="runs per task and per resumable part (default 25)")
+    co.add_argument("--traces", action="store_true",
+                    help="keep each run's time series (parts/*/traces/*.parquet)")
+    co.add_argument("--rrd-worst", type=_number(int, *limits.RRD_WORST), default=0,
+                    metavar="N", help="rerun recordings of the N worst runs")
+    co.add_argument("--force", action="store_true", help="redo every part (no resume)")
+    co.add_argument("--convergence", action="store_true",
+                    help="also run SPEC 9's convergence companion (twice the cost)")
+    co.set_defaults(func=cohort_cmd, output_folder="out")
     b = sub.add_parser("bench", help="speed: bare physics vs closed loop, logging, controller")
     b.add_argument("--strides", type=_STRIDES, default=5)
     b.add_argument("--repeats", type=_number(int, *limits.REPEATS), default=3)
     b.add_argument("--json", type=Path)
+    b.add_argument("--cohort-patients", type=_number(int, 0, 100000), default=40,
+                   metavar="N", help="patients of the cohort figure: runs/s on 1 and on all "
+                   "workers (0: skip it)")
     b.set_defaults(func=bench_cmd)
     f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
     f.add_argument("--out", type=Path, required=True)

@@ -108,3 +108,11 @@ def check_memory(control_steps: int, substeps: int, recording: bool, what: str,
 OUTPUT_BYTES_PER_RECORDED_STEP = 800
 OUTPUT_BYTES_PER_FIGURE = 400 << 10
 OUTPUT_BYTES_PER_RESULT = 20 << 10
+# A cohort's run: its row in a part and in runs.parquet (about 4 kB each, zstd) and its share of
+# the report; a trace (--traces) about 0.7 kB a control step (zstd Parquet): rounded up.
+OUTPUT_BYTES_PER_COHORT_RUN = 16 << 10
+OUTPUT_BYTES_PER_TRACE_STEP = 1024
+PATIENTS = (1, 100000)  # cohort --patients
+WORKERS = (0, 1024)  # --workers: 0 runs in this process
+BATCH_RUNS = (1, 10000)  # cohort --batch-runs
+RRD_WORST = (0, 100)  # cohort --rrd-worst

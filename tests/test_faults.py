@@ -28,8 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 # the smallest validate that writes every kind of file (JSON written again after each run,
 # recordings, figures, the report and run.json): 4 runs with their convergence companions,
 # one seed, no optimal-control solve; the envelope and the ablation add more of the same JSON
+# (--workers 0: the runs in the command's own process, whose writes these tests attack and whose
+# functions CRASH replaces; test_cohort kills a command and its Dask workers)
 VALIDATE = ["validate", "--quick", "--plant", "replayed_grf", "--controllers", "afsmc",
-            "--seeds", "1", "--no-envelope", "--no-ablations"]
+            "--seeds", "1", "--no-envelope", "--no-ablations", "--workers", "0"]
 RUNS, RECORDINGS, FIGURES = 4, 4, 6
 TRIALS, CHAINS, SEED = 20, 2, 15
 

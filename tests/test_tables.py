@@ -114,7 +114,10 @@ def test_timeseries_parquet_is_one_line_for_pandas(runs, tmp_path):
 def test_docs_list_every_column():
     text = DOC.read_text()
     documented = set(re.findall(r"^\| `([a-z0-9_]+)` \|", text, re.M))
-    assert documented == {c.name for c in RESULT_COLUMNS} | {c[0] for c in TIMESERIES_COLUMNS}
+    from fes_mujoco.studies.cohort import PATIENT_COLUMNS
+
+    assert documented == ({c.name for c in RESULT_COLUMNS} | {c[0] for c in TIMESERIES_COLUMNS}
+                          | {c.name for c in PATIENT_COLUMNS})
 
 
 def test_run_writes_tables_and_provenance(tmp_path, capsys):

@@ -49,6 +49,8 @@ from fes_mujoco.sim.plants import MujocoPlant
 REASON = "not tried"
 _RUN = None  # the compiled chunk runner, once it exists
 _REPLAY = None  # the compiled bare-physics replay (bench)
+# what the compiled functions call, set by _build (libmujoco's functions, the compiled kernels)
+_mj_step1 = _mj_step2 = _mj_apply_ft = _muscles = _foot = _drive = _ankle = _afsmc = None
 KINDS = {"replayed": 0, "contact": 1}  # Plant.compiled_kind -> the runner's plant kind code
 # ints: kind, qk, qh, vk, vh, foot body, x, z, vx, vz qpos/dof addresses, x and z actuators,
 #       substeps (12), two unused (13-14), the ankle's qpos, dof, actuator and torque-sensor
@@ -100,131 +102,141 @@ def _build():
     ankle = jit(ankle_drive)
     afsmc = _jit.kernel()
 
-    def run(i0, i1, k, mp, dp, ints, fl, ctrl_ids, qpos, qvel, ctrl, qfrc, gravity, sensordata,
-            warnings, ref, external, rows, act, torques, grf, u_now, theta, centres, iw, p, prev,
-            psi, out, tr, tr_u, tr_int, tr_pts):  # pragma: no cover - compiled
-        kind, qk, qh, vk, vh, body = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
-        jx, jz, jvx, jvz, ax, az, nsub = ints[6], ints[7], ints[8], ints[9], ints[10], ints[11], \
-            ints[12]
-        adr = ints[19:]  # the foot contacts' sensor addresses, heel to toe
-        qa, va, aa, sa = ints[15], ints[16], ints[17], ints[18]  # ankle: qpos, dof, actuator,
-        # torque sensor addresses (-1: the foot is part of the shank)
-        dt, hip0x, hip0z, pel0x, pel0z = fl[0], fl[1], fl[2], fl[3], fl[4]
-        dpar = fl[5:13]
-        apar = fl[13:16]
-        force = np.zeros(3)
-        torque = np.zeros(3)
-        point = np.zeros(3)
-        qfrc_ptr = qfrc.ctypes.data
-        varying = rows.shape[0] > 1
-        for i in range(i0, i1):
-            prow = rows[i] if varying else rows[0]
-            e0, e1 = external[i, 0], external[i, 1]
-            xk, xdk, xh, xdh = qpos[qk], qvel[vk], qpos[qh], qvel[vh]
-            if kind == 0:
-                fx, fz = grf[0], grf[1]
-                cop = ref[R_COP, max(k - 1, 0)] if grf[1] > 0.0 else math.nan
-                hx, hz = ref[R_HIP_X, k], ref[R_HIP_Z, k]
-            else:
-                hx, hz = qpos[jx] + pel0x, qpos[jz] + pel0z
-                fx, fz, cop = foot(sensordata, adr, hx, tr_pts[i])
-            row = tr[i]
-            row[layout.T_AT] = k * dt
-            x_at = layout.X_AT
-            row[x_at], row[x_at + 1], row[x_at + 2], row[x_at + 3] = xk, xdk, xh, xdh
-            row[layout.QREF_AT], row[layout.QREF_AT + 1] = ref[R_KNEE, k], ref[R_HIP, k]
-            for j in range(4):
-                row[layout.ACT_AT + j] = act[j]
-                row[layout.FATIGUE_AT + j] = prow[ROW_FATIGUE_AT + j]
-            for j in range(6):
-                row[layout.TORQUE_AT + j] = torques[j]
-            row[layout.EXTERNAL_AT], row[layout.EXTERNAL_AT + 1] = e0, e1
-            row[layout.GRF_AT], row[layout.GRF_AT + 1] = fx, fz
-            row[layout.GRF_RECORDED_AT] = ref[R_GRF_X, k]
-            row[layout.GRF_RECORDED_AT + 1] = ref[R_GRF_Z, k]
-            row[layout.HIP_AT], row[layout.HIP_AT + 1], row[layout.COP_AT] = hx, hz, cop
-            row[layout.ANKLE_AT] = qpos[qa] if qa >= 0 else fl[16]
-            row[layout.ANKLE_TORQUE_AT] = -sensordata[sa + 1] if sa >= 0 else math.nan
-            row[layout.SUPPORT_AT] = ctrl[az] if kind == 1 else math.nan
-            x = (xk, xdk, xh, xdh)
-            for j in range(4):
-                if not math.isfinite(x[j]):
-                    tr_u[i, 0] = math.nan
-                    tr_u[i, 1] = math.nan
-                    for c in range(layout.INTERNALS_WIDTH):
-                        tr_int[i, c] = math.nan
-                    return 1, i, j, k
-            afsmc(theta, centres, iw, x, (ref[R_KNEE, k], ref[R_HIP, k], ref[R_KNEE_D, k],
-                                          ref[R_HIP_D, k], ref[R_KNEE_DD, k], ref[R_HIP_DD, k]),
-                  p, prev, psi, out, fz if kind == 1 else 0.0)  # the foot-load sensor reading
-            u0, u1 = out[0], out[1]
-            tr_u[i, 0], tr_u[i, 1] = u0, u1
-            # out's layout: see controllers._jit
-            tr_int[i, layout.S_AT], tr_int[i, layout.S_AT + 1] = out[2], out[3]
-            tr_int[i, layout.UEQ_AT], tr_int[i, layout.UEQ_AT + 1] = out[4], out[5]
-            tr_int[i, layout.UC_AT], tr_int[i, layout.UC_AT + 1] = out[6], out[7]
-            nf = 0.0
-            for r in range(2):
-                for c in range(theta.shape[1]):
-                    nf += theta[r, c] * theta[r, c]
-            ng = 0.0
-            for r in range(2, 6):
-                for c in range(theta.shape[1]):
-                    ng += theta[r, c] * theta[r, c]
-            tr_int[i, layout.THETA_F_AT] = math.sqrt(nf)
-            tr_int[i, layout.THETA_G_AT] = math.sqrt(ng)
-            if not (math.isfinite(u0) and math.isfinite(u1)):
-                return 2, i, 0, k
-            u_now[0], u_now[1] = u0, u1
-            for _ in range(nsub):
-                if kind == 0:
-                    gravity[0] = -ref[R_HIP_AX, k]
-                    gravity[2] = -GRAVITY - ref[R_HIP_AZ, k]
-                mj_step1(mp, dp)
-                muscles(prow, act, u0, u1, qpos[qk], qvel[vk], qpos[qh], qvel[vh], torques)
-                for j in range(6):
-                    ctrl[ctrl_ids[j]] = torques[j]
-                for j in range(qfrc.shape[0]):
-                    qfrc[j] = 0.0
-                qfrc[vk] = e0
-                qfrc[vh] = e1
-                if kind == 0:
-                    gx, gz = ref[R_GRF_X, k], ref[R_GRF_Z, k]
-                    grf[0], grf[1] = gx, gz
-                    if gz > 0.0 or gx != 0.0:
-                        force[0], force[2] = gx, gz
-                        point[0] = hip0x + ref[R_COP, k]
-                        point[2] = hip0z - ref[R_HIP_Z, k]
-                        mj_apply_ft(mp, dp, force.ctypes.data, torque.ctypes.data,
-                                    point.ctypes.data, body, qfrc_ptr)
-                else:
-                    fdx, fdz = drive(dpar, ref[R_HIP_X, k], ref[R_HIP_VX, k], ref[R_HIP_AX, k],
-                                     ref[R_HIP_Z, k], ref[R_HIP_VZ, k], ref[R_HIP_AZ, k],
-                                     ref[R_GRF_Z, k], qpos[jx] + pel0x, qpos[jz] + pel0z,
-                                     qvel[jvx], qvel[jvz])
-                    ctrl[ax], ctrl[az] = fdx, fdz
-                    if aa >= 0:
-                        ctrl[aa] = ankle(apar, ref[R_ANKLE, k], ref[R_ANKLE_D, k],
-                                         ref[R_ANKLE_DD, k], qpos[qa], qvel[va])
-                    grf[0], grf[1] = 0.0, 0.0
-                mj_step2(mp, dp)
-                k += 1
-            for j in range(warnings.shape[0]):
-                if warnings[j] != 0:
-                    return 3, i, j, k
-        return 0, i1, 0, k
-
-    def replay(mp, dp, ctrl, ctrl_ids, torques):  # pragma: no cover - compiled
-        for i in range(torques.shape[0]):
-            for j in range(ctrl_ids.shape[0]):
-                ctrl[ctrl_ids[j]] = torques[i, j]
-            mj_step1(mp, dp)
-            mj_step2(mp, dp)
-
+    # the compiled functions reach these as module globals, not as a closure: numba's disk
+    # cache keys a closure by its pickled cells, which hold per-process ids, so a closure
+    # never hit the cache (each process compiled 3 s and added a file to __pycache__)
+    globals().update(_mj_step1=mj_step1, _mj_step2=mj_step2, _mj_apply_ft=mj_apply_ft,
+                     _muscles=muscles, _foot=foot, _drive=drive, _ankle=ankle, _afsmc=afsmc)
     # numba's disk cache checks only this file's timestamp, but the runner has the shared
     # functions compiled into it: name it by their sources so an edit there recompiles it
-    run.__qualname__ = f"run_{_fingerprint()}"
-    return numba.njit(cache=True)(run), jit(replay)
+    _loop_run.__qualname__ = f"run_{_fingerprint()}"
+    return numba.njit(cache=True)(_loop_run), jit(_loop_replay)
+
+
+def _loop_run(i0, i1, k, mp, dp, ints, fl, ctrl_ids, qpos, qvel, ctrl, qfrc, gravity,
+              sensordata, warnings, ref, external, rows, act, torques, grf, u_now, theta,
+              centres, iw, p, prev, psi, out, tr, tr_u, tr_int, tr_pts):  # pragma: no cover
+    """Control steps i0..i1-1 of a run (see ``CompiledLoop``), compiled by ``_build``."""
+    kind, qk, qh, vk, vh, body = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
+    jx, jz, jvx, jvz, ax, az, nsub = ints[6], ints[7], ints[8], ints[9], ints[10], ints[11], \
+        ints[12]
+    adr = ints[19:]  # the foot contacts' sensor addresses, heel to toe
+    qa, va, aa, sa = ints[15], ints[16], ints[17], ints[18]  # ankle: qpos, dof, actuator,
+    # torque sensor addresses (-1: the foot is part of the shank)
+    dt, hip0x, hip0z, pel0x, pel0z = fl[0], fl[1], fl[2], fl[3], fl[4]
+    dpar = fl[5:13]
+    apar = fl[13:16]
+    force = np.zeros(3)
+    torque = np.zeros(3)
+    point = np.zeros(3)
+    qfrc_ptr = qfrc.ctypes.data
+    varying = rows.shape[0] > 1
+    for i in range(i0, i1):
+        prow = rows[i] if varying else rows[0]
+        e0, e1 = external[i, 0], external[i, 1]
+        xk, xdk, xh, xdh = qpos[qk], qvel[vk], qpos[qh], qvel[vh]
+        if kind == 0:
+            fx, fz = grf[0], grf[1]
+            cop = ref[R_COP, max(k - 1, 0)] if grf[1] > 0.0 else math.nan
+            hx, hz = ref[R_HIP_X, k], ref[R_HIP_Z, k]
+        else:
+            hx, hz = qpos[jx] + pel0x, qpos[jz] + pel0z
+            fx, fz, cop = _foot(sensordata, adr, hx, tr_pts[i])
+        row = tr[i]
+        row[layout.T_AT] = k * dt
+        x_at = layout.X_AT
+        row[x_at], row[x_at + 1], row[x_at + 2], row[x_at + 3] = xk, xdk, xh, xdh
+        row[layout.QREF_AT], row[layout.QREF_AT + 1] = ref[R_KNEE, k], ref[R_HIP, k]
+        for j in range(4):
+            row[layout.ACT_AT + j] = act[j]
+            row[layout.FATIGUE_AT + j] = prow[ROW_FATIGUE_AT + j]
+        for j in range(6):
+            row[layout.TORQUE_AT + j] = torques[j]
+        row[layout.EXTERNAL_AT], row[layout.EXTERNAL_AT + 1] = e0, e1
+        row[layout.GRF_AT], row[layout.GRF_AT + 1] = fx, fz
+        row[layout.GRF_RECORDED_AT] = ref[R_GRF_X, k]
+        row[layout.GRF_RECORDED_AT + 1] = ref[R_GRF_Z, k]
+        row[layout.HIP_AT], row[layout.HIP_AT + 1], row[layout.COP_AT] = hx, hz, cop
+        row[layout.ANKLE_AT] = qpos[qa] if qa >= 0 else fl[16]
+        row[layout.ANKLE_TORQUE_AT] = -sensordata[sa + 1] if sa >= 0 else math.nan
+        row[layout.SUPPORT_AT] = ctrl[az] if kind == 1 else math.nan
+        x = (xk, xdk, xh, xdh)
+        for j in range(4):
+            if not math.isfinite(x[j]):
+                tr_u[i, 0] = math.nan
+                tr_u[i, 1] = math.nan
+                for c in range(layout.INTERNALS_WIDTH):
+                    tr_int[i, c] = math.nan
+                return 1, i, j, k
+        _afsmc(theta, centres, iw, x, (ref[R_KNEE, k], ref[R_HIP, k], ref[R_KNEE_D, k],
+                                      ref[R_HIP_D, k], ref[R_KNEE_DD, k], ref[R_HIP_DD, k]),
+              p, prev, psi, out, fz if kind == 1 else 0.0)  # the foot-load sensor reading
+        u0, u1 = out[0], out[1]
+        tr_u[i, 0], tr_u[i, 1] = u0, u1
+        # out's layout: see controllers._jit
+        tr_int[i, layout.S_AT], tr_int[i, layout.S_AT + 1] = out[2], out[3]
+        tr_int[i, layout.UEQ_AT], tr_int[i, layout.UEQ_AT + 1] = out[4], out[5]
+        tr_int[i, layout.UC_AT], tr_int[i, layout.UC_AT + 1] = out[6], out[7]
+        nf = 0.0
+        for r in range(2):
+            for c in range(theta.shape[1]):
+                nf += theta[r, c] * theta[r, c]
+        ng = 0.0
+        for r in range(2, 6):
+            for c in range(theta.shape[1]):
+                ng += theta[r, c] * theta[r, c]
+        tr_int[i, layout.THETA_F_AT] = math.sqrt(nf)
+        tr_int[i, layout.THETA_G_AT] = math.sqrt(ng)
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            return 2, i, 0, k
+        u_now[0], u_now[1] = u0, u1
+        for _ in range(nsub):
+            if kind == 0:
+                gravity[0] = -ref[R_HIP_AX, k]
+                gravity[2] = -GRAVITY - ref[R_HIP_AZ, k]
+            _mj_step1(mp, dp)
+            _muscles(prow, act, u0, u1, qpos[qk], qvel[vk], qpos[qh], qvel[vh], torques)
+            for j in range(6):
+                ctrl[ctrl_ids[j]] = torques[j]
+            for j in range(qfrc.shape[0]):
+                qfrc[j] = 0.0
+            qfrc[vk] = e0
+            qfrc[vh] = e1
+            if kind == 0:
+                gx, gz = ref[R_GRF_X, k], ref[R_GRF_Z, k]
+                grf[0], grf[1] = gx, gz
+                if gz > 0.0 or gx != 0.0:
+                    force[0], force[2] = gx, gz
+                    point[0] = hip0x + ref[R_COP, k]
+                    point[2] = hip0z - ref[R_HIP_Z, k]
+                    _mj_apply_ft(mp, dp, force.ctypes.data, torque.ctypes.data,
+                                point.ctypes.data, body, qfrc_ptr)
+            else:
+                fdx, fdz = _drive(dpar, ref[R_HIP_X, k], ref[R_HIP_VX, k], ref[R_HIP_AX, k],
+                                 ref[R_HIP_Z, k], ref[R_HIP_VZ, k], ref[R_HIP_AZ, k],
+                                 ref[R_GRF_Z, k], qpos[jx] + pel0x, qpos[jz] + pel0z,
+                                 qvel[jvx], qvel[jvz])
+                ctrl[ax], ctrl[az] = fdx, fdz
+                if aa >= 0:
+                    ctrl[aa] = _ankle(apar, ref[R_ANKLE, k], ref[R_ANKLE_D, k],
+                                     ref[R_ANKLE_DD, k], qpos[qa], qvel[va])
+                grf[0], grf[1] = 0.0, 0.0
+            _mj_step2(mp, dp)
+            k += 1
+        for j in range(warnings.shape[0]):
+            if warnings[j] != 0:
+                return 3, i, j, k
+    return 0, i1, 0, k
+
+
+def _loop_replay(mp, dp, ctrl, ctrl_ids, torques):  # pragma: no cover - compiled
+    """Bare physics: each row of ``torques`` into ``ctrl`` at ``ctrl_ids``, then a step."""
+    for i in range(torques.shape[0]):
+        for j in range(ctrl_ids.shape[0]):
+            ctrl[ctrl_ids[j]] = torques[i, j]
+        _mj_step1(mp, dp)
+        _mj_step2(mp, dp)
+
 
 
 def _fingerprint() -> str:

@@ -370,7 +370,8 @@ class Scenario:
         """Fill ``external`` and ``muscle_rows`` for control steps at ``times`` (s), physics
         step h (s)."""
         ext = self.noise.copy()
-        ext[:, 1] += [self.disturbance(t) for t in times]
+        if self.windows:  # (without pushes, adding zeros would change nothing but the time)
+            ext[:, 1] += [self.disturbance(t) for t in times]
         self.external = ext
         if self.variation is None and not self.fatigue:
             self.muscle_rows = None

@@ -26,6 +26,7 @@ from fes_mujoco.studies.runner import RunSpec, execute
 
 PLANTS = ("replayed_grf", "contact")
 LOOPS = ("compiled", "python")
+COHORT_PATIENTS = 40  # patients of the cohort figure (fixed, afsmc, replayed_grf, 5 strides)
 
 
 def _spread(xs: list[float]) -> dict:
@@ -102,7 +103,51 @@ def _timed_runs(plant: str, strides: int, repeats: int, compiled: bool, rrd: boo
     return run, loops, logs
 
 
-def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
+def cohort_speed(patients: int = COHORT_PATIENTS, strides: int = 5, workers=(1, None),
+                 progress=print) -> dict:
+    """The cohort engine's figures: runs per second (the batches' phase; and the whole
+    command, cluster start included) on 1 worker and on one per core, side by side, with
+    setup's share of a run and the workers' memory; the same patients each time."""
+    from fes_mujoco.patient.population import sample_patients
+    from fes_mujoco.studies.cohort import cohort
+    from fes_mujoco.studies.engine import default_workers
+
+    people = sample_patients(patients)
+    out = {"patients": patients, "strides": strides, "by_workers": {}}
+    batch = max(1, min(25, patients // (2 * default_workers())))
+    for w in workers:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            summary = cohort(Path(tmp), people, strides=strides, workers=w, batch_runs=batch,
+                             figures=False, command="bench")
+            wall = time.perf_counter() - start
+        n = summary["workers"]
+        out["by_workers"][n] = {
+            "runs_per_s": summary["runs_per_s"], "command_runs_per_s": patients / wall,
+            "command_s": wall, "engine_start_s": summary["engine_start_s"],
+            "setup_share": summary["setup_share"],
+            "setup_share_warm": summary["setup_share_warm"],
+            "mean_setup_s": summary["mean_setup_s"], "mean_loop_s": summary["mean_loop_s"],
+            "first_run_s": summary["first_run_s"],
+            "peak_rss_mb": max(m[-1]["peak_rss_mb"]
+                               for m in summary["worker_memory"].values())}
+        r = out["by_workers"][n]
+        progress(f"cohort, {n} worker(s): {r['runs_per_s']:6.1f} runs/s "
+                 f"({r['command_runs_per_s']:.1f} for the whole command, {wall:.1f} s with "
+                 f"{r['engine_start_s']:.1f} s of engine start); setup "
+                 f"{100 * r['setup_share']:.0f} % of a run ({100 * r['setup_share_warm']:.0f} % "
+                 f"after the first), worker peak RSS {r['peak_rss_mb']:.0f} MB")
+    counts = sorted(out["by_workers"])
+    if len(counts) > 1:
+        one, most = out["by_workers"][counts[0]], out["by_workers"][counts[-1]]
+        out["speedup"] = most["runs_per_s"] / one["runs_per_s"]
+        progress(f"cohort: {counts[-1]} workers give {out['speedup']:.2f}x the runs/s of "
+                 f"{counts[0]}")
+    return out
+
+
+def bench(strides: int = 5, repeats: int = 3, progress=print,
+          cohort_patients: int = COHORT_PATIENTS) -> dict:
     doc = {"strides": strides, "repeats": repeats, "physics_dt": PHYSICS_DT,
            "control_dt": CONTROL_DT, "loop": compiled_loop.REASON, "bare_us_per_step": None,
            "bare_us_per_step_by_plant": {}, "bare_compiled_us_per_step_by_plant": {},
@@ -157,4 +202,6 @@ def bench(strides: int = 5, repeats: int = 3, progress=print) -> dict:
              f"p99 {doc['controller_step_p99_us']:.1f} us (plain Python step: median "
              f"{doc['controller_plain_step_median_us']:.1f}, p99 "
              f"{doc['controller_plain_step_p99_us']:.1f})")
+    if cohort_patients:
+        doc["cohort"] = cohort_speed(cohort_patients, strides, progress=progress)
     return doc

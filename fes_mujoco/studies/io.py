@@ -82,6 +82,15 @@ class Progress:
         self.bar.n = round(self._base + d * step / max(steps, 1), 3)
         self.bar.refresh()
 
+    def finished(self, label: str, runs: int = 1) -> None:
+        """``runs`` more runs are done (on a cluster's workers, or resumed): the bar moves
+        past them at once."""
+        if runs < 1:
+            return
+        self.run += runs - 1
+        self.begin(label)
+        self(1, 1)
+
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()

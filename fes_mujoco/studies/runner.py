@@ -308,6 +308,21 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     return run
 
 
+def execute_light(spec: RunSpec, subject: Subject | None = None,
+                  template: GaitTemplate | None = None, progress=None, resolve: bool = False,
+                  inputs: dict | None = None, recording: bool = False,
+                  keep_trace: bool = False) -> tuple[Run, bytes | None]:
+    """``execute`` for a run done elsewhere (an ``engine.Engine`` worker): the Run without its
+    plant and controller, its trace only when ``keep_trace``, its scenario without the
+    per-step arrays (the pushes stay), and its recording's bytes when ``recording`` (None
+    otherwise): small enough to send back."""
+    run = execute(spec, subject, template, progress, resolve=resolve, inputs=inputs)
+    data = encode_recording(run) if recording else None
+    light = replace(run.scenario, noise=run.scenario.noise[:0], variation=None, external=None,
+                    muscle_rows=None)
+    return Run(spec, run.result, run.trace if keep_trace else None, None, None, light), data
+
+
 def encode_recording(run: Run) -> bytes:
     """The run's rerun recording (.rrd bytes); ``timing.logging_s`` is set to the time taken."""
     from fes_mujoco.studies.recording import Recorder

@@ -19,6 +19,7 @@ from fes_mujoco.evaluation.targets import (
     make_row,
 )
 from fes_mujoco.gait.template import load_template
+from fes_mujoco.patient.subject import default_subject
 from fes_mujoco.sim.controllers import MEMBERSHIPS, controller_names, controller_spec
 from fes_mujoco.sim.plants import make_plant
 from fes_mujoco.sim.scenarios import (
@@ -30,6 +31,7 @@ from fes_mujoco.sim.scenarios import (
     scenario_spec,
     window_demands,
 )
+from fes_mujoco.studies.engine import Engine
 from fes_mujoco.studies.figures import (
     disturbance_windows,
     envelope_figure,
@@ -44,8 +46,7 @@ from fes_mujoco.studies.runner import (
     check_cache_for,
     check_memory,
     control_steps,
-    encode_recording,
-    execute,
+    execute_light,
     preflight,
 )
 
@@ -114,12 +115,15 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
              ablations: bool = True, envelope: bool = True,
              recordings: bool = False, resolve: bool = False, timeseries: bool = False,
              inputs: dict | None = None, max_memory_gb: float | None = None,
+             workers: int | None = 0, scheduler: str | None = None,
              ) -> tuple[int, list[dict]]:
     """Run everything over seeds 0..seeds-1 (SEEDS, or QUICK_SEEDS with ``quick``) into the
     output folder ``out`` (``io.OutputFolder``: locked, manifest ``run.json`` first and
     completed last, every file atomic); returns (exit code: 0 all checks pass, 1 some fail;
     the results of the Table 1 runs). ``controllers``: names, import paths or entry points
-    (default: the built-in ones); ``ablations``: the ablation rows of ``controllers``."""
+    (default: the built-in ones); ``ablations``: the ablation rows of ``controllers``.
+    ``workers``, ``scheduler``: where the runs go (``engine.Engine``: 0 in this process,
+    None one worker per core); the results are the same but for their timing."""
     controllers = controller_names() if controllers is None else controllers
     template = template or load_template()
     strides = QUICK_STRIDES if quick else STRIDES
@@ -146,22 +150,27 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
     later += [strides["fixed"] * stride] * (len(noise_rows) * len(seeds))
     progress = Progress([s.strides * stride for s in specs] + later)
     results, figs = [], []
-    with OutputFolder(out, command, need_bytes=need) as folder:
-        for spec in specs:
-            label = f"{spec.controller} {spec.plant} {spec.scenario} seed {spec.seed}"
-            progress.begin(label)
-            run = execute(spec, subject, template, progress, resolve=resolve, inputs=inputs)
+    subject_weight = (subject or default_subject()).weight_n
+    with OutputFolder(out, command, need_bytes=need) as folder, \
+            Engine(workers, scheduler) as engine:
+        shared = (engine.share(subject), engine.share(template))
+        labels = [f"{s.controller} {s.plant} {s.scenario} seed {s.seed}" for s in specs]
+        wants = [(recordings and s.seed == seeds[0], timeseries or (figures and s in drawn))
+                 for s in specs]
+        runs = engine.ordered(_run_one, list(zip(specs, wants, strict=True)), *shared,
+                              progress=progress, labels=labels, resolve=resolve,
+                              inputs=inputs)
+        for spec, label, (run, data) in zip(specs, labels, runs, strict=True):
             key = recording_id(spec.scenario, spec.plant, spec.seed, spec.controller)
             results.append(run.result)
             folder.write_json("results.json", results, "the results so far")  # JSON first
-            if not run.trace.completed:
-                print(f"fes-mujoco: {label} stopped at t = {run.trace.stop['t']:.4f} s: "
-                      f"{run.trace.stop['signal']}", file=sys.stderr)
-            if recordings and spec.seed == seeds[0]:  # then the recording, then the results
+            if not run.result["completed"]:
+                print(f"fes-mujoco: {label} stopped at t = {run.result['stop']['t']:.4f} s: "
+                      f"{run.result['stop']['signal']}", file=sys.stderr)
+            if data is not None:  # then the recording, then the results
                 start = time.perf_counter()
-                data = encode_recording(run)
                 path = folder.write_bytes(f"recordings/{key}.rrd", data, "the recording")
-                run.result["timing"]["logging_s"] = time.perf_counter() - start
+                run.result["timing"]["logging_s"] += time.perf_counter() - start
                 run.result["recording"] = str(path)
             if timeseries:
                 path = write_timeseries(run.trace, f"timeseries/{key}.parquet",
@@ -169,26 +178,25 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
                                                                     "scenario", "seed")},
                                         folder)
                 run.result["timeseries"] = str(path)
-            if recordings and spec.seed == seeds[0] or timeseries:
+            if data is not None or timeseries:
                 folder.write_json("results.json", results, "the results so far")
             if figures and spec in drawn and len(run.trace.t) > 1:
                 name = f"{controller_spec(spec.controller).slug}_{spec.plant}_{spec.scenario}"
-                bw = run.plant.subject.weight_n
-                run_figure(run.trace, label, name, bw,
+                run_figure(run.trace, label, name, subject_weight,
                            disturbance_windows(run.scenario, run.trace.t), out=folder)
                 figs.append(f"{name}.png")
                 if STRIDE_FIGURES.get(spec.scenario, False):
-                    stride_average_figure(run.trace, run.plant.template.stride_time,
+                    stride_average_figure(run.trace, template.stride_time,
                                           f"{label}: mean over strides", f"{name}_strides",
                                           out=folder)
                     figs.append(f"{name}_strides.png")
-        points = run_envelope(folder, seeds, subject, template, progress, inputs) \
+        points = run_envelope(folder, seeds, subject, template, progress, inputs, engine) \
             if envelope else []
         if points and figures:
             envelope_figure(points, "envelope", folder)
             figs.append("envelope.png")
         ablation = run_ablations(folder, seeds, strides, subject, template, progress,
-                                 resolve, chosen, noise_rows, inputs) if ablations else {}
+                                 resolve, chosen, noise_rows, inputs, engine) if ablations else {}
         progress.close()
         write_results(results, "results", out=folder)
         found = checks(results, points)
@@ -202,27 +210,44 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
     return folder.exit_code, results
 
 
+def _run_one(item, subject, template, progress=None, resolve=False, inputs=None):
+    """One validate run on the engine: (Run without plant, its recording's bytes or None)."""
+    spec, (recording, keep_trace) = item
+    return execute_light(spec, subject, template, progress, resolve=resolve, inputs=inputs,
+                         recording=recording, keep_trace=keep_trace)
+
+
+def _results(engine: Engine, specs: list[RunSpec], labels: list[str], subject, template,
+             progress, resolve: bool = False, inputs: dict | None = None):
+    """The results of ``specs`` run on the engine, yielded in order (no traces, no
+    recordings); every spec is sent at once, so the workers stay busy."""
+    shared = (engine.share(subject), engine.share(template))
+    items = [(spec, (False, False)) for spec in specs]
+    for run, _ in engine.ordered(_run_one, items, *shared, progress=progress, labels=labels,
+                                 resolve=resolve, inputs=inputs):
+        yield run.result
+
+
 def run_envelope(folder: OutputFolder, seeds, subject, template, progress,
-                 inputs: dict | None = None) -> list[dict]:
+                 inputs: dict | None = None, engine: Engine | None = None) -> list[dict]:
     """SPEC 8's envelope on replayed_grf: the disturbance at ENVELOPE_FACTORS of the row's
     magnitude and at the paper's 150 N·m, each controller of ENVELOPE_CONTROLLERS over the
-    seeds; written to envelope.json."""
+    seeds (on ``engine``, or in this process); written to envelope.json."""
     plant = make_plant("replayed_grf", subject, template)
     demands = window_demands(plant)
     rule = disturbance_rule(plant, demands)
     targets = [(f, f * rule.magnitude_nm) for f in ENVELOPE_FACTORS]
     targets.append((None, PAPER_DISTURBANCE_NM))
+    engine = engine or Engine(workers=0)
+    cells = [(magnitude, ctrl, seed) for _, magnitude in targets
+             for ctrl in ENVELOPE_CONTROLLERS for seed in seeds]
+    specs = [RunSpec(controller=ctrl, scenario="disturbance", seed=seed, disturbance_nm=m,
+                     convergence=False) for m, ctrl, seed in cells]
+    labels = [f"envelope {m:.1f} N·m: {ctrl} seed {seed}" for m, ctrl, seed in cells]
+    results = _results(engine, specs, labels, subject, template, progress, inputs=inputs)
     points = []
     for factor, magnitude in targets:
-        runs = {}
-        for ctrl in ENVELOPE_CONTROLLERS:
-            runs[ctrl] = []
-            for seed in seeds:
-                progress.begin(f"envelope {magnitude:.1f} N·m: {ctrl} seed {seed}")
-                spec = RunSpec(controller=ctrl, scenario="disturbance", seed=seed,
-                               disturbance_nm=magnitude, convergence=False)
-                runs[ctrl].append(execute(spec, subject, template, progress,
-                                          inputs=inputs).result)
+        runs = {ctrl: [next(results) for _ in seeds] for ctrl in ENVELOPE_CONTROLLERS}
         shares = [w.out_of_reach(magnitude) for w in demands]
         points.append(envelope_point(factor, magnitude, shares, runs))
         folder.write_json("envelope.json", {"rule": {"magnitude_nm": rule.magnitude_nm,
@@ -235,40 +260,46 @@ def run_envelope(folder: OutputFolder, seeds, subject, template, progress,
 
 def run_ablations(folder: OutputFolder, seeds, strides, subject, template, progress, resolve,
                   chosen=ABLATIONS, noise_rows=NOISE_ABLATIONS, inputs: dict | None = None,
-                  ) -> dict:
+                  engine: Engine | None = None) -> dict:
     """``chosen`` (of ABLATIONS) in every ABLATION_SCENARIOS entry and ``noise_rows`` (of
-    NOISE_ABLATIONS) on fixed, replayed_grf, over the seeds (no companion runs); written to
-    ablation.json as rows of {label, scenario: {mae_mean, max, atma, lost, seeds}}, and every
-    run as a row of the flat tables ablation.parquet and .csv."""
+    NOISE_ABLATIONS) on fixed, replayed_grf, over the seeds (no companion runs; on ``engine``,
+    or in this process); written to ablation.json as rows of {label, scenario: {mae_mean, max,
+    atma, lost, seeds}}, and every run as a row of the flat tables ablation.parquet and .csv."""
     plant = make_plant("replayed_grf", subject, template)
     magnitude = disturbance_rule(plant).magnitude_nm
+    engine = engine or Engine(workers=0)
     doc = {"columns": [c for c, _, _ in ABLATION_SCENARIOS], "controller": [], "noise": []}
     table = []
 
-    def rows(label, ctrl, changes, scenario, factor, noise=None):
+    cells = [(label, ctrl, changes, scenario, factor, None) for label, ctrl, changes in chosen
+             for _, scenario, factor in ABLATION_SCENARIOS]
+    cells += [(label, ctrl, {}, "fixed", None, noise) for label, ctrl, noise in noise_rows]
+    specs, labels = [], []
+    for label, ctrl, changes, scenario, factor, noise in cells:
         changes = dict(changes)
         memberships = changes.pop("memberships", MEMBERSHIPS)
-        results = []
-        for seed in seeds:
-            progress.begin(f"ablation: {label}, {scenario} seed {seed}")
-            spec = RunSpec(controller=ctrl, plant="replayed_grf", scenario=scenario, seed=seed,
-                           strides=strides[scenario], memberships=memberships, noise=noise,
-                           disturbance_nm=None if factor is None else factor * magnitude,
-                           overrides=tuple(changes.items()), convergence=False)
-            results.append(execute(spec, subject, template, progress, resolve=resolve,
-                                   inputs=inputs).result)
-            table.append({**results[-1], "label": f"{label}, {scenario}"})
+        specs += [RunSpec(controller=ctrl, plant="replayed_grf", scenario=scenario, seed=seed,
+                          strides=strides[scenario], memberships=memberships, noise=noise,
+                          disturbance_nm=None if factor is None else factor * magnitude,
+                          overrides=tuple(changes.items()), convergence=False)
+                  for seed in seeds]
+        labels += [f"ablation: {label}, {scenario} seed {seed}" for seed in seeds]
+    done = _results(engine, specs, labels, subject, template, progress, resolve, inputs)
+
+    def rows(label, scenario):
+        results = [next(done) for _ in seeds]
+        table.extend({**r, "label": f"{label}, {scenario}"} for r in results)
         return ablation_cell(results)
 
     for label, ctrl, changes in chosen:
         entry = {"label": label, "controller": ctrl, "changes": changes}
-        for column, scenario, factor in ABLATION_SCENARIOS:
-            entry[column] = rows(label, ctrl, changes, scenario, factor)
+        for column, scenario, _ in ABLATION_SCENARIOS:
+            entry[column] = rows(label, scenario)
         doc["controller"].append(entry)
         folder.write_json("ablation.json", doc, "the ablation rows so far")
     for label, ctrl, noise in noise_rows:
         doc["noise"].append({"label": label, "controller": ctrl, "noise": noise,
-                             "fixed": rows(label, ctrl, {}, "fixed", None, noise)})
+                             "fixed": rows(label, "fixed")})
         folder.write_json("ablation.json", doc, "the ablation rows so far")
     write_results(table, "ablation", extra=(ABLATION_LABEL,), out=folder)
     return doc
