@@ -272,6 +272,7 @@ def compare_contact_cmd(args) -> int:
 
 
 def cohort_cmd(args) -> int:
+    from fes_mujoco.evaluation.results import input_files
     from fes_mujoco.patient.population import load_patients, sample_patients
     from fes_mujoco.studies.cohort import cohort
 
@@ -288,7 +289,10 @@ def cohort_cmd(args) -> int:
                      args.strides, template, workers=args.workers, scheduler=args.scheduler,
                      batch_runs=args.batch_runs, traces=args.traces, rrd_worst=args.rrd_worst,
                      force=args.force, convergence=args.convergence, command=_command_line(),
-                     inputs=_inputs(args), max_memory_gb=args.max_memory_gb,
+                     inputs=input_files(args.patients_file or (
+                         Path(args.subject) if args.subject else None),
+                         [Path(g) for g in args.gait] if args.gait else None),
+                     max_memory_gb=args.max_memory_gb,
                      reproduce=reproduce)
     shares = "; ".join(f"{s}: {100 * v['meet_mae_share']:.1f} % of patients meet the paper's "
                        f"mean MAE" for s, v in summary["shares"].items()

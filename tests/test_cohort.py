@@ -164,8 +164,15 @@ def serial(tmp_path_factory):
 
 
 def test_cohort_on_two_workers_equals_the_serial_cohort(serial, tmp_path):
-    summary = cohort(tmp_path, PATIENTS, ("fixed", "fatigue"), strides=1, workers=2,
-                     batch_runs=3, rrd_worst=1)
+    """On a cluster started elsewhere (--scheduler), as a user's would be."""
+    import logging
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None,
+                      silence_logs=logging.CRITICAL) as cluster:
+        summary = cohort(tmp_path, PATIENTS, ("fixed", "fatigue"), strides=1,
+                         scheduler=cluster.scheduler_address, batch_runs=3, rrd_worst=1)
     assert summary["workers"] == 2 and summary["batches"] == 3
     a, b = _table(tmp_path), _table(serial)
     assert a.num_rows == 8 and a.column_names[:7] == [
