@@ -421,11 +421,14 @@ def _fmt(x, spec=".2f") -> str:
         x, spec)
 
 
-COMMON = (("fes_strength", "FES strength", ".2f"), ("mass_kg", "body mass kg", ".1f"),
-          ("height_m", "height m", ".3f"), ("bmi", "BMI", ".1f"),
-          ("fatigue_tau_s", "fatigue tau s", ".1f"), ("passive_scale", "passive scale", ".2f"),
-          ("thigh_mass_kg", "thigh mass kg", ".2f"), ("knee_max_rad", "knee stop rad", ".3f"))
-"""(column, label, format) of the failed-against-the-rest comparison."""
+COMMON = (("fes_strength", "FES strength", ".2f", 1.0), ("mass_kg", "body mass kg", ".1f", 1.0),
+          ("height_m", "height m", ".3f", 1.0), ("bmi", "BMI", ".1f", 1.0),
+          ("fatigue_tau_s", "fatigue tau s", ".1f", 1.0),
+          ("passive_scale", "passive scale", ".2f", 1.0),
+          ("thigh_mass_kg", "thigh mass kg", ".2f", 1.0),
+          ("knee_max_rad", "knee flexion stop deg", ".1f", 180.0 / math.pi))
+"""(column, label, format, factor to the label's unit) of the failed-against-the-rest
+comparison (the table holds SI; the report shows degrees)."""
 
 
 def failure_profile(rows: list[dict], scenario: str) -> list[str]:
@@ -438,9 +441,9 @@ def failure_profile(rows: list[dict], scenario: str) -> list[str]:
         return [f"{len(bad)} of {len(sel)} runs failed: no comparison.", ""]
     lines = [f"{len(bad)} of {len(sel)} runs failed. Medians (failed | the rest):", "",
              "| parameter | failed | rest |", "|---|---|---|"]
-    for column, label, spec in COMMON:
-        a = [r[column] for r in bad if r.get(column) is not None]
-        b = [r[column] for r in good if r.get(column) is not None]
+    for column, label, spec, factor in COMMON:
+        a = [factor * r[column] for r in bad if r.get(column) is not None]
+        b = [factor * r[column] for r in good if r.get(column) is not None]
         lines.append(f"| {label} | {_fmt(float(np.median(a)) if a else None, spec)} | "
                      f"{_fmt(float(np.median(b)) if b else None, spec)} |")
     men = [sum(r.get("sex") == "male" for r in x) / len(x) for x in (bad, good)]
