@@ -17,8 +17,10 @@ import argparse
 import datetime
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -32,8 +34,10 @@ from fes_mujoco.errors import (
     EXIT_FAILED,
     EXIT_INPUT,
     EXIT_INTERNAL,
+    EngineError,
     InputError,
     OutputError,
+    Terminated,
 )
 from fes_mujoco.gait.template import gait_from_files, load_template, save_template
 from fes_mujoco.patient.model import ANKLE_MODES, AnkleConfig
@@ -206,6 +210,9 @@ def run_cmd(args) -> int:
           f" hip {m.get('mae_hip_deg', math.nan):.2f} deg; ATMA {m.get('atma_pct', math.nan):.1f}"
           f" %; {run.result['timing']['realtime_factor'] or 0:.1f}x real time "
           f"({run.result['timing']['loop']} loop)")
+    if m.get("lost_leg"):
+        print(f"lost the leg at t = {m.get('lost_leg_s') or math.nan:.2f} s (SPEC 9: |error| "
+              "above 10 deg outside the pushes): the MAE above is of a leg out of control")
     info = run.result["config"]["scenario"]
     white, filtered = info["noise_white_sd_nm"], info["noise_filtered_sd_nm"]
     print(f"noise {info['noise_level']}: white SD {white[0]:.2f}/{white[1]:.2f} N·m, filtered "
@@ -274,7 +281,7 @@ def compare_contact_cmd(args) -> int:
 def cohort_cmd(args) -> int:
     from fes_mujoco.evaluation.results import input_files
     from fes_mujoco.patient.population import load_patients, sample_patients
-    from fes_mujoco.studies.cohort import cohort
+    from fes_mujoco.studies.cohort import cohort, ran_on
 
     if args.patients_file is not None:
         patients = load_patients(args.patients_file)
@@ -299,8 +306,8 @@ def cohort_cmd(args) -> int:
                        if v["meet_mae_share"] is not None)
     print(f"wrote {args.out / 'runs.parquet'} ({summary['runs']} runs, "
           f"{summary['resumed_batches']} of {summary['batches']} batches resumed) and "
-          f"{args.out / 'report.md'} in {time.perf_counter() - start:.1f} s on "
-          f"{summary['workers']} worker(s); {shares}")
+          f"{args.out / 'report.md'} in {time.perf_counter() - start:.1f} s, "
+          f"{ran_on(summary)}; {shares}")
     return 0
 
 
@@ -487,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--patients-file", type=Path, metavar="FILE.csv|FILE.parquet",
                      help="your patient table: a row per patient, the subject file's fields "
                      "as columns (optional patient and sex)")
-    co.add_argument("--population-seed", type=int, default=0,
+    co.add_argument("--population-seed", type=_number(int, *limits.POPULATION_SEED), default=0,
                     help="seed of the population model (patient i is the same for any N)")
     co.add_argument("--scenario", nargs="+", default=["fixed"], choices=("all",) + SCENARIOS,
                     metavar="NAME", help="scenarios (SPEC 8) or all; default fixed")
@@ -567,12 +574,13 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(["summary", *(argv or [])])
     if args.command == "fit-template" and not args.gait:
         parser.error("fit-template needs --gait")
+    previous = _terminate_on_sigterm()
     try:
         return args.func(args)
     except InputError as exc:
         print(f"fes-mujoco: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT
-    except OutputError as exc:
+    except (OutputError, EngineError) as exc:
         print(f"fes-mujoco: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_ENVIRONMENT
     except OSError as exc:  # a disk, a permission, a device: the environment, not the input
@@ -582,6 +590,9 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:
         print("fes-mujoco: error: out of memory (see --max-memory-gb)", file=sys.stderr)
         return EXIT_ENVIRONMENT
+    except Terminated:
+        print("fes-mujoco: terminated (SIGTERM)", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("fes-mujoco: interrupted", file=sys.stderr)
         return 130
@@ -593,6 +604,21 @@ def main(argv: list[str] | None = None) -> int:
               + (f"(traceback in {log}; please report it)" if log else
                  "(traceback above: no log file could be written)"), file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate_on_sigterm():
+    """SIGTERM raises ``Terminated`` in the command (as Ctrl-C raises KeyboardInterrupt), so
+    its output folder is marked failed and its workers are closed; returns the handler it
+    replaced (None off the main thread, where no handler can be set)."""
+    def handler(signum, frame):
+        raise Terminated()
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, handler)
 
 
 if __name__ == "__main__":

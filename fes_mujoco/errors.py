@@ -2,8 +2,9 @@
 
 Exit status (the README's table): 0 success; 1 a target failed or a run stopped (its stop
 record says when and why); 2 bad input or options (``InputError``); 3 the environment failed
-us: a disk, a permission, a lock (``OutputError``, and any ``OSError``); 4 an unexpected
-exception, logged with its traceback to a file that the one line names.
+us: a disk, a permission, a lock, a lost Dask worker (``OutputError``, ``EngineError``, and
+any ``OSError``); 4 an unexpected exception, logged with its traceback to a file that the one
+line names. Ctrl-C gives 130 and SIGTERM 143, each with one line and the outputs closed.
 """
 
 from __future__ import annotations
@@ -79,6 +80,17 @@ class OutputError(Exception):
         self.path = None if path is None else str(path)
         self.fallback = None if fallback is None else str(fallback)
         super().__init__(message)
+
+
+class EngineError(Exception):
+    """The runs' engine failed: a Dask worker died or left, a scheduler has no workers; exit 3
+    (the environment, as a full disk is)."""
+
+    exit_code = EXIT_ENVIRONMENT
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, so that its outputs are closed as on Ctrl-C."""
 
 
 def note(text: str) -> None:

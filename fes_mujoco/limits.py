@@ -113,6 +113,7 @@ OUTPUT_BYTES_PER_RESULT = 20 << 10
 OUTPUT_BYTES_PER_COHORT_RUN = 16 << 10
 OUTPUT_BYTES_PER_TRACE_STEP = 1024
 PATIENTS = (1, 100000)  # cohort --patients
+POPULATION_SEED = (0, 2**32 - 1)  # cohort --population-seed (numpy's seed range)
 WORKERS = (0, 1024)  # --workers: 0 runs in this process
 BATCH_RUNS = (1, 10000)  # cohort --batch-runs
 RRD_WORST = (0, 100)  # cohort --rrd-worst

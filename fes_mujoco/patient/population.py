@@ -194,7 +194,9 @@ def load_patients(path: str | Path) -> list[Patient]:
         import pyarrow.parquet as pq
 
         try:
-            table = pq.read_table(io.BytesIO(data))
+            # one thread: pyarrow's pool can abort the interpreter at exit after a read
+            # (apache/arrow#34314, #50482); a patient table is small
+            table = pq.read_table(io.BytesIO(data), use_threads=False)
         except Exception as exc:  # pyarrow raises its own types for a broken file
             raise InputError(f"not a Parquet table ({type(exc).__name__}: {exc})",
                              path=path) from None

@@ -218,8 +218,14 @@ def cohort(out: Path, patients: list[Patient], scenarios=("fixed",), controller:
                                          if i not in waiting))
         summary["resumed_batches"] = len(parts) - len(todo)
         busy = bool(todo or rrd_worst)  # nothing to run: no cluster to start
+        if todo:
+            progress.show("starting the workers" if scheduler is None else
+                          f"reaching {scheduler}")
         with Engine(workers if busy else 0, scheduler if busy else None) as engine:
-            summary.update(workers=engine.n_workers, engine_start_s=engine.start_s)
+            summary.update(workers=engine.n_workers if todo else 0,
+                           engine_start_s=engine.start_s)
+            if todo:
+                progress.show(f"running {len(todo)} batches on {engine.n_workers} worker(s)")
             shared = engine.share(template)
             compute_start = time.perf_counter()
             for j, value in engine.unordered(run_batch, [parts[i] for i in todo], shared,
@@ -234,7 +240,8 @@ def cohort(out: Path, patients: list[Patient], scenarios=("fixed",), controller:
                 progress.finished(f"batch {i + 1}/{len(parts)}", len(parts[i]))
             summary["compute_s"] = time.perf_counter() - compute_start
             progress.close()
-            table = pa.concat_tables([pq.read_table(store.file(key, "runs.parquet"))
+            table = pa.concat_tables([pq.read_table(store.file(key, "runs.parquet"),
+                                                      use_threads=False)
                                       for key in keys])
             folder.write_with("runs.parquet", lambda p: pq.write_table(
                 table, str(p), compression="zstd"), "the runs table")
@@ -265,6 +272,13 @@ def cohort(out: Path, patients: list[Patient], scenarios=("fixed",), controller:
                                               command, reproduce, controller, plant, out))
         folder.exit_code = 0
     return summary
+
+
+def ran_on(summary: dict) -> str:
+    """Where the batches of this invocation ran, for the report and the command's last line."""
+    if not summary.get("workers"):
+        return "nothing run now (every batch resumed)"
+    return f"run on {summary['workers']} worker(s)"
 
 
 def speed_summary(infos: list[dict], runs_done: int, compute_s: float) -> dict:
@@ -389,9 +403,10 @@ def cohort_figures(rows: list[dict], scenarios, folder) -> list[str]:
     fig.tight_layout()
     save(fig, "distributions", folder)
     fig = Figure(figsize=(12, 3.4))
+    styles = ("o-", "s--", "^-.", "D:")  # lines that coincide (fixed, disturbance) stay seen
     for j, (column, label, scale) in enumerate(FAILURE_FACTORS):
         ax = fig.add_subplot(1, len(FAILURE_FACTORS), j + 1)
-        for scenario in scenarios:
+        for k_scenario, scenario in enumerate(scenarios):
             sel = [r for r in rows if r["scenario"] == scenario and r.get(column) is not None]
             if not sel:
                 continue
@@ -404,11 +419,13 @@ def cohort_figures(rows: list[dict], scenarios, folder) -> list[str]:
             mids = [0.5 * (edges[k] + edges[k + 1]) for k in range(len(edges) - 1)]
             rate = [100 * failed[idx == k].mean() if np.any(idx == k) else np.nan
                     for k in range(len(edges) - 1)]
-            ax.plot(mids, rate, "o-", label=scenario)
+            ax.plot(mids, rate, styles[k_scenario % len(styles)], label=scenario,
+                    markerfacecolor="none" if k_scenario % 2 else None)
         ax.set_xlabel(label)
         ax.set_ylabel("failure rate, % of runs")
         ax.set_ylim(bottom=0)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # a table too small to bin has no lines
+            ax.legend(fontsize=8)
     fig.suptitle("failure: a lost leg, or a mean MAE above the paper's row (runs in 8 "
                  "equal-count bins)", fontsize=9)
     fig.tight_layout()
@@ -462,7 +479,7 @@ def report(rows, scenarios, shares, worst, figs, summary, command, reproduce, co
              f"{summary['patients']} patients x {len(scenarios)} scenario(s) "
              f"({', '.join(scenarios)}), {controller} on {plant}: {summary['runs']} runs "
              f"in {summary['batches']} batches ({summary.get('resumed_batches', 0)} resumed), "
-             f"{summary.get('workers')} worker(s). Table: `runs.parquet` (docs/tables.md); "
+             f"{ran_on(summary)}. Table: `runs.parquet` (docs/tables.md); "
              "patients: `patients.csv`.", "",
              "## Against the paper's Table 1 row", "",
              "A patient meets the row when every run of theirs does; failure (per run) is a "

@@ -8,18 +8,23 @@ Tasks are plain functions of picklable arguments; what every task needs (the gai
 the subject) is sent once per worker (``share``), and what is per process (the compiled loop,
 the template's sampled blocks, the package metadata) is built once by each worker and reused.
 An exception in a task (a user's controller that cannot run: ``InputError``) is raised here
-as it was raised there.
+as it was raised there; work the cluster lost (a worker that died or left, a scheduler without
+workers) is an ``EngineError``.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 
-from fes_mujoco.errors import InputError
+from fes_mujoco.errors import EngineError, InputError
+
+WAIT_FOR_WORKERS_S = 60  # how long --scheduler waits for a first worker
 
 
 def default_workers() -> int:
@@ -36,6 +41,42 @@ def _task(fn: Callable, cwd: str, *args, **kwargs):
     if cwd not in sys.path:
         sys.path.append(cwd)
     return fn(*args, **kwargs)
+
+
+def _lost_work() -> tuple[type[BaseException], ...]:
+    """The exceptions by which dask.distributed says it lost a task, not that the task raised."""
+    from distributed.client import ClosedClientError, FutureCancelledError
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
+
+    return FutureCancelledError, KilledWorker, CommClosedError, ClosedClientError
+
+
+def _result(future):
+    """A future's value; its task's own exception as raised there; lost work as EngineError."""
+    try:
+        return future.result()
+    except _lost_work() as exc:
+        raise EngineError(
+            f"the Dask cluster lost a task ({type(exc).__name__}: {' '.join(str(exc).split())})"
+            ": a worker died or left (killed, out of memory, or a crash in the task); a "
+            "cohort run again resumes from the batches it has written") from None
+
+
+class _workers_ignore_sigint:
+    """SIGINT ignored while the local workers start: they inherit it, so Ctrl-C (sent to the
+    whole process group by a terminal) reaches only the command, which closes the cluster,
+    and the workers print no KeyboardInterrupt tracebacks of their own."""
+
+    def __enter__(self):
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
 
 
 class Engine:
@@ -68,9 +109,12 @@ class Engine:
             from distributed import Client, LocalCluster
 
             if self.scheduler is None:
-                self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                            processes=True, dashboard_address=None,
-                                            silence_logs=logging.CRITICAL)
+                with _workers_ignore_sigint():
+                    # no dashboard; the scheduler's HTTP routes on a free port, not 8787
+                    self.cluster = LocalCluster(
+                        n_workers=self.workers, threads_per_worker=1, processes=True,
+                        dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+                        silence_logs=logging.CRITICAL)
                 self.client = Client(self.cluster)
             else:
                 try:
@@ -79,7 +123,14 @@ class Engine:
                     raise InputError(f"no Dask scheduler answers at {self.scheduler} ({exc})",
                                      expected="the address of a running `dask scheduler`, "
                                               "tcp://HOST:8786") from None
-                self.client.wait_for_workers(1, timeout=60)
+                try:
+                    self.client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+                except TimeoutError:
+                    self.close()
+                    raise EngineError(
+                        f"no worker joined the Dask scheduler at {self.scheduler} within "
+                        f"{WAIT_FOR_WORKERS_S} s; start one there with `dask worker "
+                        f"{self.scheduler} --nthreads 1`") from None
         self.start_s = time.perf_counter() - start
         return self
 
@@ -122,7 +173,7 @@ class Engine:
         futures = self.submit_all(fn, items, *args, progress=None, **kwargs)
         try:
             for i, future in enumerate(futures):
-                value = future.result()
+                value = _result(future)
                 if progress is not None:
                     progress.finished(labels[i], 1 if weights is None else weights[i])
                 yield value
@@ -141,7 +192,7 @@ class Engine:
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for future in as_completed(futures):
-                yield index[future.key], future.result()
+                yield index[future.key], _result(future)
         finally:
             self._cancel(futures)
 

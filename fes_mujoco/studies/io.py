@@ -65,17 +65,30 @@ class Progress:
         self.label = label
         self._base = sum(self.durations[:self.run - 1])
 
+    def _open(self, desc: str = "") -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=round(self.total, 3), desc=desc, unit="sim s",
+                            file=self.stream,
+                            dynamic_ncols=True, leave=True,
+                            bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} "
+                                       "{unit} [{elapsed}<{remaining}]")
+
+    def show(self, label: str) -> None:
+        """Show the bar as it stands with ``label`` (a stage before runs finish: starting the
+        workers, the first batch), so the elapsed time counts from here."""
+        if not self.enabled:
+            return
+        desc = f"[{self.run}/{len(self.durations)}] {label}"
+        self._open(desc)
+        self.bar.set_description_str(desc, refresh=True)
+
     def __call__(self, step: int, steps: int) -> None:
         """From the loop: ``step`` of the run's ``steps`` control steps done."""
         if not self.enabled:
             return
-        if self.bar is None:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=round(self.total, 3), unit="sim s", file=self.stream,
-                            dynamic_ncols=True, leave=True,
-                            bar_format="{desc} {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} "
-                                       "{unit} [{elapsed}<{remaining}]")
+        self._open()
         self.bar.set_description_str(f"[{self.run}/{len(self.durations)}] {self.label}",
                                      refresh=False)
         d = self.durations[self.run - 1] if self.run <= len(self.durations) else 0.0
