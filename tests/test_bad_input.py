@@ -383,3 +383,48 @@ def test_cli_one_line_exit_2(tmp_path, capsys, content, message):
     assert main(["summary", "--gait", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0] and str(path) in err[0]
+
+
+# ---- review: errors name the file and line at fault, and the reader says what it assumed
+IK_LABELS = "time\tknee_angle_r\thip_flexion_r\tpelvis_tilt\tpelvis_tx\tpelvis_ty"
+GRF_LABELS = "time\tground_force_vx\tground_force_vy\tground_force_px"
+
+
+def _opensim_pair(tmp_path, ik_labels=IK_LABELS, grf_labels=GRF_LABELS):
+    ik = tmp_path / "ik.mot"
+    ik.write_text("Coordinates\nversion=1\ninDegrees=yes\nendheader\n" + ik_labels + "\n"
+                  + "\n".join(f"{i * 0.01:.2f}\t{-30 - 30 * np.sin(i / 10):.4f}\t10\t0\t0\t0.9"
+                              for i in range(200)) + "\n")
+    grf = tmp_path / "grf.mot"
+    grf.write_text("name grf\nendheader\n" + grf_labels + "\n0\t0\t0\t0\n3\t0\t0\t0\n")
+    return ik, grf
+
+
+@pytest.mark.parametrize("order", [1, -1])
+def test_a_missing_ik_column_names_the_ik_file_in_either_order(tmp_path, order):
+    ik, grf = _opensim_pair(tmp_path, IK_LABELS.replace("knee_angle_r", "knee_r"))
+    with pytest.raises(InputError) as info:
+        load_gait(*[ik, grf][::order])
+    assert str(info.value).startswith(f"{ik}, line 5: missing column 'knee_angle_r'; expected "
+                                      "an OpenSim IK file's columns time, knee_angle_r"), info
+
+
+def test_a_missing_grf_column_names_the_grf_file(tmp_path):
+    ik, grf = _opensim_pair(tmp_path, grf_labels=GRF_LABELS.replace("time", "t"))
+    with pytest.raises(InputError, match=rf"^{grf}, line 3: missing column 'time'; expected "
+                       "an OpenSim GRF file's columns"):
+        load_gait(grf, ik)
+
+
+@pytest.mark.parametrize("ik_labels, grf_labels, says", [
+    ("time\ta\tb\tc\td\te", "time\tx\ty\tz", "neither OpenSim coordinates nor"),
+    (IK_LABELS, IK_LABELS.rsplit("\t", 2)[0], "OpenSim coordinates (an IK file)"),
+])
+def test_two_files_that_cannot_be_told_apart_are_both_named(tmp_path, ik_labels, grf_labels,
+                                                           says):
+    ik, grf = _opensim_pair(tmp_path, ik_labels, grf_labels)
+    with pytest.raises(InputError) as info:
+        load_gait(ik, grf)
+    message = str(info.value)
+    assert message.startswith("cannot tell the IK file from the GRF file: ")
+    assert f"{ik} has {says}" in message and f"{grf} has " in message, message

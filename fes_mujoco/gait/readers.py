@@ -15,6 +15,7 @@ import csv
 import hashlib
 import io
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -219,9 +220,32 @@ def read_gait_csv(path: str | Path) -> GaitRecording:
                          sha256=_sha256(data_bytes), notes=notes)
 
 
-def _read_mot(path: Path, text: str) -> tuple[list[str], np.ndarray, dict, np.ndarray]:
-    """An OpenSim .mot/.sto table: (labels, data, header keys, line of each data row)."""
-    lines = text.splitlines()
+# The IK coordinates read_opensim needs (OpenSim's names, right leg), and what a GRF file must
+# have; a file's labels tell which of the two it is (``_kind``).
+IK_REQUIRED = ("time", "knee_angle_r", "hip_flexion_r", "pelvis_tilt", "pelvis_tx", "pelvis_ty")
+IK_EXPECTED = ("an OpenSim IK file's columns " + ", ".join(IK_REQUIRED)
+               + " (OpenSim's coordinate names, right leg)")
+GRF_EXPECTED = ("an OpenSim GRF file's columns time and a foot's ..._force_vx, ..._force_vy "
+                "and ..._force_px")
+_IK_LABEL = re.compile(r"(pelvis|hip|knee|ankle|subtalar|mtp|lumbar)_")
+
+
+@dataclass
+class _Table:
+    """An OpenSim .mot/.sto table: its labels (on line ``header_line``), data, header keys and
+    the line of each data row; ``expected``: the columns a missing one is reported against."""
+
+    path: Path
+    labels: list[str]
+    data: np.ndarray
+    keys: dict
+    at: np.ndarray
+    header_line: int
+    expected: str = ""
+
+
+def _mot_header(path: Path, lines: list[str]) -> tuple[dict, list[str], int]:
+    """(header keys, column labels, index of the labels' line) of a .mot/.sto file."""
     keys = {}
     end = None
     for i, line in enumerate(lines):
@@ -238,7 +262,13 @@ def _read_mot(path: Path, text: str) -> tuple[list[str], np.ndarray, dict, np.nd
         label_line += 1
     if label_line >= len(lines):
         raise InputError("no column labels after 'endheader'", path=path, line=end + 2)
-    labels = lines[label_line].split()
+    return keys, lines[label_line].split(), label_line
+
+
+def _read_mot(path: Path, text: str, expected: str = "") -> _Table:
+    """An OpenSim .mot/.sto table."""
+    lines = text.splitlines()
+    keys, labels, label_line = _mot_header(path, lines)
     rows, at = [], []
     for j in range(label_line + 1, len(lines)):
         if not lines[j].strip():
@@ -257,7 +287,15 @@ def _read_mot(path: Path, text: str) -> tuple[list[str], np.ndarray, dict, np.nd
     if not rows:
         raise InputError("no data rows", path=path, line=label_line + 2,
                          expected="one row per sample after the column labels")
-    return labels, np.array(rows), keys, np.array(at)
+    return _Table(path, labels, np.array(rows), keys, np.array(at), label_line + 1, expected)
+
+
+def _kind(labels: list[str]) -> str | None:
+    """'ik' for a table of OpenSim coordinates, 'grf' for one of ground reaction forces, None
+    when its labels say neither (or both)."""
+    ik = any(_IK_LABEL.match(lab) for lab in labels)
+    grf = any("force_" in lab for lab in labels)
+    return "ik" if ik and not grf else "grf" if grf and not ik else None
 
 
 def _is_float(text: str) -> bool:
@@ -268,17 +306,19 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def _column(labels, data, name, path, lines, unit: str | None = None,
-            scale: float = 1.0) -> np.ndarray:
+def _column(table: _Table, name: str, unit: str | None = None, scale: float = 1.0,
+            expected: str | None = None) -> np.ndarray:
     """A column we need: present once, finite, and (given its ``unit``) plausible (file units
-    x ``scale`` = SI)."""
-    if name not in labels:
-        raise InputError(f"missing column '{name}'", path=path, expected=f"a '{name}' column")
-    _duplicates(labels, (name,), path, None)
-    values = data[:, labels.index(name)]
-    _check_finite(name, values, path, lines)
+    x ``scale`` = SI); a missing one is reported on the labels' line, against ``expected``
+    (else the table's)."""
+    if name not in table.labels:
+        raise InputError(f"missing column '{name}'", path=table.path, line=table.header_line,
+                         expected=expected or table.expected or f"a '{name}' column")
+    _duplicates(table.labels, (name,), table.path, table.header_line)
+    values = table.data[:, table.labels.index(name)]
+    _check_finite(name, values, table.path, table.at)
     if unit is not None:
-        _check_plausible(name, values, unit, scale, path, lines)
+        _check_plausible(name, values, unit, scale, table.path, table.at)
     return values
 
 
@@ -310,59 +350,59 @@ def read_opensim(ik_path: str | Path, grf_path: str | Path,
     ik_path, grf_path = Path(ik_path), Path(grf_path)
     blobs = [files.read_input(p, "recording", "an OpenSim .mot or .sto file")
              for p in (ik_path, grf_path)]
-    labels, data, keys, at = _read_mot(ik_path, files.decode_text(blobs[0], ik_path))
-    in_degrees = keys.get("indegrees", "yes") != "no"
+    ik = _read_mot(ik_path, files.decode_text(blobs[0], ik_path), IK_EXPECTED)
+    in_degrees = ik.keys.get("indegrees", "yes") != "no"
     scale = math.pi / 180 if in_degrees else 1.0
-    time = _column(labels, data, "time", ik_path, at, "s")
+    at = ik.at
+    time = _column(ik, "time", "s")
     _check_time(time, ik_path, at)
-    knee = -_column(labels, data, "knee_angle_r", ik_path, at)
+    knee = -_column(ik, "knee_angle_r")
     _check_angle_units("knee_angle_r", knee, in_degrees, ik_path)
     _check_plausible("knee_angle_r", knee, "rad", scale, ik_path, at)
-    hip = _column(labels, data, "hip_flexion_r", ik_path, at, "rad", scale)
-    tilt = _column(labels, data, "pelvis_tilt", ik_path, at, "rad", scale)
+    hip = _column(ik, "hip_flexion_r", "rad", scale)
+    tilt = _column(ik, "pelvis_tilt", "rad", scale)
     channels = {
         "knee": knee * scale,
         "thigh": (hip + tilt) * scale,
         "hip_flexion": hip * scale,
-        "hip_x": _column(labels, data, "pelvis_tx", ik_path, at, "m"),
-        "hip_z": _column(labels, data, "pelvis_ty", ik_path, at, "m"),
+        "hip_x": _column(ik, "pelvis_tx", "m"),
+        "hip_z": _column(ik, "pelvis_ty", "m"),
     }
+    notes: list[str] = []
     hip_source = "pelvis origin (no .osim given)"
     if model_path is not None:
-        channels["hip_x"], channels["hip_z"] = _hip_centre(model_path, labels, data, scale,
-                                                           ik_path, at)
+        channels["hip_x"], channels["hip_z"] = _hip_centre(model_path, ik, scale)
         hip_source = f"hip joint centre from {model_path}"
-    if "ankle_angle_r" in labels:
-        channels["ankle"] = _column(labels, data, "ankle_angle_r", ik_path, at, "rad",
-                                    scale) * scale
-    notes: list[str] = []
-    if "lumbar_extension" in labels:
-        lumbar = data[:, labels.index("lumbar_extension")]
+    if "ankle_angle_r" in ik.labels:
+        channels["ankle"] = _column(ik, "ankle_angle_r", "rad", scale) * scale
+    if "lumbar_extension" in ik.labels:
+        lumbar = ik.data[:, ik.labels.index("lumbar_extension")]
         if not _drop_partly_empty("trunk", "lumbar_extension", lumbar, ik_path, at, notes):
-            lumbar = _column(labels, data, "lumbar_extension", ik_path, at, "rad", scale)
+            lumbar = _column(ik, "lumbar_extension", "rad", scale)
             channels["trunk"] = -(tilt + lumbar) * scale
-    glabels, gdata, _, gat = _read_mot(grf_path, files.decode_text(blobs[1], grf_path))
-    names = _grf_columns(glabels)
+    grf = _read_mot(grf_path, files.decode_text(blobs[1], grf_path), GRF_EXPECTED)
+    names = _grf_columns(grf.labels)
     if names is None:
         raise InputError("no ground-reaction-force columns", path=grf_path,
+                         line=grf.header_line,
                          expected="columns ending in force_vx, force_vy and force_px")
-    gtime = _column(glabels, gdata, "time", grf_path, gat, "s")
-    _check_time(gtime, grf_path, gat)
+    gtime = _column(grf, "time", "s")
+    _check_time(gtime, grf_path, grf.at)
     if gtime[0] > time[0] + 1e-9 or gtime[-1] < time[-1] - 1e-9:
         keep = (time >= gtime[0]) & (time <= gtime[-1])
         if keep.sum() < 2:
             raise InputError("GRF and IK times do not overlap", path=grf_path, column="time")
         time = time[keep]
         channels = {k: v[keep] for k, v in channels.items()}
-    vx, vy, px = (_column(glabels, gdata, n, grf_path, gat, unit)
+    vx, vy, px = (_column(grf, n, unit)
                   for n, unit in zip(names[:3], ("N", "N", "m"), strict=True))
     fz = np.interp(time, gtime, vy)
     cop = np.interp(time, gtime, px)
     channels["grf_x"] = np.interp(time, gtime, vx)
     channels["grf_z"] = fz
     channels["cop_x"] = np.where(fz >= STANCE_THRESHOLD_N, cop, np.nan)
-    if names[3] in glabels:
-        py = np.interp(time, gtime, _column(glabels, gdata, names[3], grf_path, gat, "m"))
+    if names[3] in grf.labels:
+        py = np.interp(time, gtime, _column(grf, names[3], "m"))
         channels["cop_z"] = np.where(fz >= STANCE_THRESHOLD_N, py, np.nan)
     sources = [ik_path, grf_path] + ([Path(model_path)] if model_path is not None else [])
     if model_path is not None:
@@ -372,37 +412,61 @@ def read_opensim(ik_path: str | Path, grf_path: str | Path,
                          sha256=_sha256(*blobs), notes=notes)
 
 
-def _hip_centre(model_path, labels, data, scale, ik_path, lines) -> tuple[np.ndarray, ...]:
+def _hip_centre(model_path, ik: _Table, scale) -> tuple[np.ndarray, ...]:
     """(x, y) of the right hip joint centre in the lab, m, from the IK's pelvis coordinates
     and the scaled model's hip offset (``opensim_model``)."""
     from fes_mujoco.patient.opensim import hip_centre_in_pelvis, pelvis_pose, read_osim
 
     model = read_osim(model_path)
     joint = model.joint_to("pelvis")
+    names = [ax.coordinate for ax in joint.rotations + joint.translations if ax.coordinate]
+    expected = (f"the coordinates of {model_path}'s pelvis joint, "
+                + ", ".join(dict.fromkeys(names)))
     coords = {}
     for ax in joint.rotations + joint.translations:
         if ax.coordinate is None or ax.coordinate in coords:
             continue
         rotation = ax in joint.rotations
-        values = _column(labels, data, ax.coordinate, ik_path, lines, "rad" if rotation else "m",
-                         scale if rotation else 1.0)
+        values = _column(ik, ax.coordinate, "rad" if rotation else "m",
+                         scale if rotation else 1.0, expected)
         coords[ax.coordinate] = values * (scale if rotation else 1.0)
     r, p = pelvis_pose(model, coords)
     hjc = p + np.einsum("nij,j->ni", r, hip_centre_in_pelvis(model))
     return hjc[:, 0], hjc[:, 1]
 
 
+def _ik_and_grf(tables: list[Path]) -> tuple[Path, Path]:
+    """Which of two .mot/.sto files is the IK and which the GRF, by their column labels: a file
+    of OpenSim coordinates (pelvis_..., hip_..., knee_...) is the IK, one of ..._force_...
+    columns the GRF; one the labels do not place takes the role the other leaves."""
+    kinds = []
+    for path in tables:
+        text = files.read_text(path, "recording", "an OpenSim .mot or .sto file")
+        _, labels, _ = _mot_header(path, text.splitlines())
+        kinds.append(_kind(labels))
+    if set(kinds) == {"ik", "grf"} or kinds.count(None) == 1:
+        known = 0 if kinds[0] is not None else 1
+        first_is_ik = (kinds[known] == "ik") == (known == 0)
+        return (tables[0], tables[1]) if first_is_ik else (tables[1], tables[0])
+    said = {"ik": "OpenSim coordinates (an IK file)", "grf": "ground-reaction-force columns",
+            None: "neither OpenSim coordinates nor ground-reaction-force columns"}
+    raise InputError("cannot tell the IK file from the GRF file: " + "; ".join(
+        f"{p} has {said[k]}" for p, k in zip(tables, kinds, strict=True)),
+        expected="one IK file (columns " + ", ".join(IK_REQUIRED) + ") and one GRF file "
+        "(columns ending in force_vx, force_vy and force_px)")
+
+
 def load_gait(*paths: str | Path) -> GaitRecording:
-    """Our CSV (one path), or OpenSim IK and GRF files (either order), with the scaled model
-    (.osim) as an optional third path for the hip joint centre."""
+    """Our CSV (one path), or OpenSim IK and GRF files (either order, told apart by their
+    columns), with the scaled model (.osim) as an optional third path for the hip joint
+    centre."""
     paths = [Path(p) for p in paths]
     if len(paths) == 1 and paths[0].suffix.lower() == ".csv":
         return read_gait_csv(paths[0])
     models = [p for p in paths if p.suffix.lower() == ".osim"]
     tables = [p for p in paths if p.suffix.lower() in (".mot", ".sto")]
     if len(tables) == 2 and len(models) <= 1 and len(paths) == len(tables) + len(models):
-        first = files.read_text(tables[0], "recording", "an OpenSim .mot or .sto file")
-        ik, grf = (tables if "knee_angle_r" in first else tables[::-1])
+        ik, grf = _ik_and_grf(tables)
         return read_opensim(ik, grf, models[0] if models else None)
     raise InputError("unrecognised gait input " + ", ".join(map(str, paths)),
                      expected="one .csv file, or an OpenSim IK .mot/.sto and a GRF .mot/.sto "
