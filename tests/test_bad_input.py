@@ -428,3 +428,21 @@ def test_two_files_that_cannot_be_told_apart_are_both_named(tmp_path, ik_labels,
     message = str(info.value)
     assert message.startswith("cannot tell the IK file from the GRF file: ")
     assert f"{ik} has {says}" in message and f"{grf} has " in message, message
+
+
+def test_ik_without_the_model_notes_the_pelvis_origin_as_hip(tmp_path, capsys):
+    ik, grf = _opensim_pair(tmp_path)
+    rec = load_gait(ik, grf)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"fes-mujoco: note: {ik}: the hip joint centre "
+                                               "is unknown"), err
+    assert "pelvis origin" in err[0] and "third --gait file" in err[0]
+    assert rec.notes == [err[0].removeprefix("fes-mujoco: note: ")]
+
+
+def test_ik_with_the_model_has_no_hip_note(recording_dir, capsys):
+    raw = recording_dir / "raw"
+    rec = load_gait(raw / "subject01_walk1_ik.mot", raw / "subject01_walk1_grf_15s.mot",
+                    raw / "subject01_simbody.osim")
+    assert "hip joint centre" not in capsys.readouterr().err
+    assert not any("hip joint centre" in n for n in rec.notes)

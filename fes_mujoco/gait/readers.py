@@ -344,7 +344,7 @@ def read_opensim(ik_path: str | Path, grf_path: str | Path,
     joint centre when the scaled model (``model_path``, .osim) is given: the pelvis pose from
     the IK's pelvis coordinates (full 3-D rotation) applied to the hip's offset in the pelvis,
     projected on the sagittal plane; without the model it is the pelvis origin (pelvis_tx,
-    pelvis_ty), about 10 cm from the hip, and the recording's source says so. GRF is
+    pelvis_ty), about 10 cm from the hip, and the recording's source and a note say so. GRF is
     interpolated linearly onto the IK times. Treadmill recordings keep the lab frame.
     """
     ik_path, grf_path = Path(ik_path), Path(grf_path)
@@ -373,6 +373,12 @@ def read_opensim(ik_path: str | Path, grf_path: str | Path,
     if model_path is not None:
         channels["hip_x"], channels["hip_z"] = _hip_centre(model_path, ik, scale)
         hip_source = f"hip joint centre from {model_path}"
+    else:
+        text = (f"{ik_path}: the hip joint centre is unknown without the scaled model, so the "
+                "pelvis origin (pelvis_tx, pelvis_ty) is used as the hip, some 7-10 cm off; "
+                "pass the model .osim as a third --gait file for the hip joint centre")
+        notes.append(text)
+        note(text)
     if "ankle_angle_r" in ik.labels:
         channels["ankle"] = _column(ik, "ankle_angle_r", "rad", scale) * scale
     if "lumbar_extension" in ik.labels:
