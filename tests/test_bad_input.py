@@ -81,8 +81,21 @@ def test_non_increasing_time(tmp_path):
 
 
 def test_fewer_than_one_stride(tmp_path):
-    with pytest.raises(InputError, match=r"at least one stride"):
-        fit_template(read_gait_csv(_write(tmp_path, _good_rows(n=80))), 70.0)
+    path = _write(tmp_path, _good_rows(n=80))
+    with pytest.raises(InputError) as info:
+        fit_template(read_gait_csv(path), 70.0)
+    assert str(info.value) == (
+        f"{path}, column 'grf_y_N': no complete stride: 1 right heel strike in 0.79 s; expected "
+        "at least one whole stride: two right heel strikes 0.6 to 3 s apart (the vertical GRF "
+        "rising through 20 N)")
+
+
+def test_fewer_than_one_stride_in_opensim_files_names_the_grf_file_and_column(tmp_path):
+    ik, grf = _opensim_pair(tmp_path)
+    with pytest.raises(InputError, match=rf"^{grf}, column 'ground_force_vy': no complete "
+                       r"stride: 0 right heel strikes in 1.99 s; expected at least one whole "
+                       r"stride: two right heel strikes 0.6 to 3 s apart"):
+        fit_template(load_gait(ik, grf), 70.0)
 
 
 def test_radians_in_a_degree_column(tmp_path):
@@ -254,7 +267,7 @@ def test_absurd_value_in_an_opensim_grf_file(tmp_path):
 
 def test_a_stride_of_a_tenth_of_a_second(tmp_path):
     rec = read_gait_csv(_write(tmp_path, _good_rows(n=300, dt=0.002, period=0.1)))
-    with pytest.raises(InputError, match=r"gait.csv, column 'grf': a stride from t = .* lasts "
+    with pytest.raises(InputError, match=r"gait.csv, column 'grf_y_N': a stride from t = .* lasts "
                        r"0.1 s; expected walking strides of 0.6 to 3 s"):
         fit_template(rec, 70.0)
 

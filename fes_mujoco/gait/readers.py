@@ -75,6 +75,8 @@ class GaitRecording:
     sha256: str = ""
     notes: list[str] = field(default_factory=list)
     """What the reader ignored, and why (also printed as notes)."""
+    columns: dict[str, tuple[str, str]] = field(default_factory=dict)
+    """channel -> (file, column label) it was read from, for errors about the channel."""
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.channels[name]
@@ -183,7 +185,7 @@ def read_gait_csv(path: str | Path) -> GaitRecording:
         raise InputError("no data rows after the header", path=path, line=2,
                          expected="one row per sample")
     at = np.array([n for n, _ in body])
-    data, notes = {}, []
+    data, notes, columns = {}, [], {}
     for column, (channel, scale, required) in CSV_COLUMNS.items():
         if column not in header:
             continue
@@ -208,16 +210,19 @@ def read_gait_csv(path: str | Path) -> GaitRecording:
             _check_angle_units(column, values, True, path)
         _check_plausible(column, values, CHANNEL_UNITS[channel], scale, path, at)
         data[channel] = values * scale
+        columns[channel] = (str(path), column)
     time = data.pop("time")
     _check_time(time, path, at)
     # Prefer the belt (overground-equivalent) frame for positions; else the lab frame.
     if ("hip_x" in data) != ("cop_x" in data):  # one belt column without the other: lab frame
         data.pop("hip_x", None)
         data.pop("cop_x", None)
-    data.setdefault("hip_x", data["hip_x_lab"])
-    data.setdefault("cop_x", data["cop_x_lab"])
+    for name in ("hip_x", "cop_x"):
+        if name not in data:
+            data[name] = data[name + "_lab"]
+            columns[name] = columns[name + "_lab"]
     return GaitRecording(time=time, channels=data, source=str(path),
-                         sha256=_sha256(data_bytes), notes=notes)
+                         sha256=_sha256(data_bytes), notes=notes, columns=columns)
 
 
 # The IK coordinates read_opensim needs (OpenSim's names, right leg), and what a GRF file must
@@ -413,9 +418,11 @@ def read_opensim(ik_path: str | Path, grf_path: str | Path,
     sources = [ik_path, grf_path] + ([Path(model_path)] if model_path is not None else [])
     if model_path is not None:
         blobs.append(files.read_input(model_path, "model", "an OpenSim model .osim"))
+    columns = {channel: (str(grf_path), name) for channel, name in zip(
+        ("grf_x", "grf_z", "cop_x", "cop_z"), names, strict=True) if channel in channels}
     return GaitRecording(time=time, channels=channels,
                          source=" + ".join(map(str, sources)) + f" (hip: {hip_source})",
-                         sha256=_sha256(*blobs), notes=notes)
+                         sha256=_sha256(*blobs), notes=notes, columns=columns)
 
 
 def _hip_centre(model_path, ik: _Table, scale) -> tuple[np.ndarray, ...]:

@@ -75,19 +75,29 @@ def _fill_swing(values: np.ndarray, stance: np.ndarray, source: str = "") -> np.
     return out
 
 
+def grf_where(rec: GaitRecording) -> dict:
+    """``path`` and ``column`` of an InputError about the heel strikes: the file and the column
+    the vertical GRF was read from (the recording's source and no column when unknown)."""
+    path, column = rec.columns.get("grf_z", (rec.source, None))
+    return {"path": path, "column": column}
+
+
 def mean_stride(rec: GaitRecording) -> dict:
     """Average the strides onto a phase grid: channels, stride time, toe off, speed."""
     hs = heel_strikes(rec)
+    lo, hi = STRIDE_TIME_S
     if hs.size < 2:
-        raise InputError(f"{max(hs.size - 1, 0)} complete strides found", path=rec.source,
-                         column="grf", expected="at least one stride (two right heel strikes, "
-                         f"vertical GRF rising through {STANCE_THRESHOLD_N:g} N)")
+        span = float(rec.time[-1] - rec.time[0])
+        raise InputError(f"no complete stride: {hs.size} right heel strike"
+                         f"{'' if hs.size == 1 else 's'} in {span:.3g} s", **grf_where(rec),
+                         expected=f"at least one whole stride: two right heel strikes {lo:g} "
+                         f"to {hi:g} s apart (the vertical GRF rising through "
+                         f"{STANCE_THRESHOLD_N:g} N)")
     to = crossings(rec.time, rec["grf_z"], STANCE_THRESHOLD_N, rising=False)
     phase = np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
     names = [n for n in CHANNELS if n in rec.channels or n == "cop_rel"]
     acc = {n: [] for n in names}
     periods, offs, speeds = [], [], []
-    lo, hi = STRIDE_TIME_S
     for t0, t1 in zip(hs[:-1], hs[1:], strict=True):
         period = t1 - t0
         times = t0 + phase * period
@@ -96,7 +106,7 @@ def mean_stride(rec: GaitRecording) -> dict:
             continue
         if not lo <= period <= hi:
             raise InputError(f"a stride from t = {t0:.3f} s to {t1:.3f} s lasts {period:.3g} s",
-                             path=rec.source, column="grf",
+                             **grf_where(rec),
                              expected=f"walking strides of {lo:g} to {hi:g} s (heel strikes "
                              f"where the vertical GRF rises through {STANCE_THRESHOLD_N:g} N)")
         offs.append((stance_to[0] - t0) / period)
@@ -115,7 +125,7 @@ def mean_stride(rec: GaitRecording) -> dict:
                     v = v - x0 - (x1 - x0) * phase
             acc[n].append(v)
     if not periods:
-        raise InputError("no stride with a single toe off", path=rec.source, column="grf",
+        raise InputError("no stride with a single toe off", **grf_where(rec),
                          expected="stance then swing in every stride")
     return {
         "phase": phase, "period": float(np.mean(periods)), "toe_off": float(np.mean(offs)),

@@ -19,7 +19,7 @@ from fes_mujoco import files
 from fes_mujoco.constants import GRAVITY
 from fes_mujoco.errors import InputError
 from fes_mujoco.gait.readers import ANGLE_CHANNELS, STANCE_THRESHOLD_N, GaitRecording, load_gait
-from fes_mujoco.gait.strides import mean_stride, recording_body_mass
+from fes_mujoco.gait.strides import grf_where, mean_stride, recording_body_mass
 from fes_mujoco.limits import STRIDE_TIME_S, TOE_OFF_PHASE
 
 MAX_HARMONICS = 40
@@ -318,7 +318,7 @@ def fit_template(rec: GaitRecording, body_mass_kg: float | None = None) -> GaitT
     lo, hi = TOE_OFF_PHASE
     if not lo <= ms["toe_off"] <= hi:
         raise InputError(f"toe off at {100 * ms['toe_off']:.0f} % of the stride",
-                         path=rec.source, column="grf",
+                         **grf_where(rec),
                          expected=f"{100 * lo:.0f} to {100 * hi:.0f} % (walking: about 60)")
     chans, harmonics, rms = {}, {}, {}
     for name, values in ms["channels"].items():
