@@ -18,10 +18,12 @@ EXIT_ENVIRONMENT = 3  # disk, permissions, a lock
 EXIT_INTERNAL = 4  # an unexpected exception (a bug): traceback in a log file
 
 
-def _where(path, line, column, row=None) -> str:
+def _where(path, line, column, row=None, part=None) -> str:
     where = []
     if path is not None:
         where.append(str(path))
+    if part is not None:
+        where.append(part)
     if row is not None:
         where.append(f"row {row}")
     if line is not None:
@@ -36,10 +38,10 @@ def _where(path, line, column, row=None) -> str:
 class InputError(ValueError):
     """A user-supplied file or value is malformed.
 
-    The message reads ``FILE, row R, line N, column 'C': what was wrong; expected ...`` with the
-    parts that are known (``row``: a patient table's row, counted from 1; an int column is a
-    character position, a str one a column's name); the CLI
-    prints it as one line and exits 2.
+    The message reads ``FILE, PART, row R, line N, column 'C': what was wrong; expected ...``
+    with the parts that are known (``part``: a part of a file that has no lines, such as a
+    Parquet file's ``schema``; ``row``: a patient table's row, counted from 1; an int column is
+    a character position, a str one a column's name); the CLI prints it as one line and exits 2.
     """
 
     exit_code = EXIT_INPUT
@@ -53,14 +55,16 @@ class InputError(ValueError):
         column: str | int | None = None,
         expected: str | None = None,
         row: int | None = None,
+        part: str | None = None,
     ) -> None:
         self.path = None if path is None else str(path)
+        self.part = part
         self.line = line
         self.column = column
         self.row = row
         self.problem = problem
         self.expected = expected
-        where = _where(self.path, line, column, row)
+        where = _where(self.path, line, column, row, part)
         text = (where + ": " if where else "") + problem
         if expected:
             text += f"; expected {expected}"

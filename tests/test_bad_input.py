@@ -12,6 +12,7 @@ from fes_mujoco.cli import main
 from fes_mujoco.errors import InputError
 from fes_mujoco.gait.readers import load_gait, read_gait_csv
 from fes_mujoco.gait.template import TEMPLATE_FILE, fit_template, load_template
+from fes_mujoco.patient.population import load_patients
 from fes_mujoco.patient.subject import Subject, load_subject
 
 HEADER = "time_s,knee_flexion_deg,thigh_angle_deg,hip_x_m,hip_y_m,grf_x_N,grf_y_N,cop_x_m"
@@ -441,6 +442,34 @@ def test_two_files_that_cannot_be_told_apart_are_both_named(tmp_path, ik_labels,
     message = str(info.value)
     assert message.startswith("cannot tell the IK file from the GRF file: ")
     assert f"{ik} has {says}" in message and f"{grf} has " in message, message
+
+
+@pytest.mark.parametrize("suffix, where", [(".csv", "line 1"), (".parquet", "schema")])
+def test_a_patient_table_without_a_required_column_is_a_header_error(tmp_path, capsys, suffix,
+                                                                     where):
+    path = tmp_path / f"nomass{suffix}"
+    if suffix == ".csv":
+        path.write_text("patient,height_m\np1,1.7\np2,1.8\n")
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table({"patient": ["p1", "p2"], "height_m": [1.7, 1.8]}), path)
+    message = (f"{path}, {where}: missing column 'mass_kg'; expected columns mass_kg and "
+               "height_m (the subject file's required fields)")
+    with pytest.raises(InputError) as info:
+        load_patients(path)
+    assert str(info.value) == message
+    assert main(["cohort", "--patients-file", str(path), "--out", str(tmp_path / "c")]) == 2
+    assert capsys.readouterr().err.strip() == f"fes-mujoco: error: {message}"
+
+
+def test_a_patient_row_with_an_empty_mass_is_still_a_row_error(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("patient,mass_kg,height_m\np1,70,1.7\np2,,1.8\n")
+    with pytest.raises(InputError, match=rf"^{path}, row 2, line 3, column 'mass_kg': no "
+                       "mass_kg"):
+        load_patients(path)
 
 
 def test_ik_without_the_model_notes_the_pelvis_origin_as_hip(tmp_path, capsys):

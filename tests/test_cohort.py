@@ -109,7 +109,7 @@ def test_bad_patient_rows_name_the_row_line_and_column(tmp_path):
         (good + "a2,robot,60,1.6,0.5\n", ("row 2", "'sex'")),
         (good + "a 2,male,60,1.6,0.5\n", ("row 2", "'patient'", "plain name")),
         ("patient,mass_kg,height_m,wingspan_m\nb,70,1.7,1.7\n", ("line 1", "'wingspan_m'")),
-        ("patient,height_m\nb,1.7\n", ("row 1", "'mass_kg'")),
+        ("patient,height_m\nb,1.7\n", ("line 1", "missing column 'mass_kg'")),
         (good + "a2,female,60,1.6,0.5,7\n", ("row 2", "line 3", "fields")),
     ]
     for i, (text, expected) in enumerate(cases):

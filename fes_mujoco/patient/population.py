@@ -39,7 +39,9 @@ patient i is the same in a cohort of 10 or of 10,000, and a cohort is determinis
 A user's table (CSV or Parquet) has a row per patient and the subject file's fields as
 columns (``subject.SUBJECT_FIELDS``; ``mass_kg`` and ``height_m`` required), and optionally
 ``patient`` (an id: letters, digits, ``.``, ``_``, ``-``) and ``sex``; a bad row stops with the
-subject file's error naming the file, the row (and the CSV's line) and the column.
+subject file's error naming the file, the row (and the CSV's line) and the column, and a bad
+header (a required column missing, one unknown or twice) names the CSV's line 1 or the
+Parquet file's schema.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ import numpy as np
 from fes_mujoco import files
 from fes_mujoco.errors import InputError
 from fes_mujoco.patient import subject as sj
-from fes_mujoco.patient.subject import SUBJECT_FIELDS, Subject, subject_from_row
+from fes_mujoco.patient.subject import REQUIRED_FIELDS, SUBJECT_FIELDS, Subject, subject_from_row
 
 POPULATION_VERSION = 1  # bump when the model's distributions change
 SEXES = ("male", "female")
@@ -200,11 +202,13 @@ def load_patients(path: str | Path) -> list[Patient]:
                              path=path) from None
         rows = [(i + 1, None, r) for i, r in enumerate(table.to_pylist())]
         header = table.column_names
+        at = {"part": "schema"}  # where a header error is: a Parquet file's schema
     else:
         text = files.decode_text(data, path)
         reader = csv.DictReader(io.StringIO(text, newline=""))
         header = [h.strip() for h in (reader.fieldnames or [])]
         reader.fieldnames = header
+        at = {"line": 1}  # a CSV's header line
         rows = []
         for i, r in enumerate(reader, start=1):
             if None in r:
@@ -215,18 +219,23 @@ def load_patients(path: str | Path) -> list[Patient]:
                 continue
             rows.append((i, reader.line_num, r))
     if not header:
-        raise InputError("the table has no columns", path=path, line=1,
-                         expected="a header with mass_kg and height_m")
+        raise InputError("the table has no columns", path=path, **at,
+                         expected="a header with " + " and ".join(REQUIRED_FIELDS))
     allowed = set(TABLE_COLUMNS) | {"name", "bmi"}
     for name in header:
         if name not in allowed:
-            raise InputError(f"unknown column '{name}'", path=path, line=1, column=name,
+            raise InputError(f"unknown column '{name}'", path=path, **at, column=name,
                              expected="patient, sex or a subject field: "
                                       + ", ".join(SUBJECT_FIELDS))
     if len(set(header)) != len(header):
         twice = sorted({h for h in header if header.count(h) > 1})
-        raise InputError(f"column '{twice[0]}' appears twice", path=path, line=1,
+        raise InputError(f"column '{twice[0]}' appears twice", path=path, **at,
                          column=twice[0], expected="each column once")
+    for required in REQUIRED_FIELDS:
+        if required not in header:
+            raise InputError(f"missing column '{required}'", path=path, **at,
+                             expected="columns " + " and ".join(REQUIRED_FIELDS)
+                             + " (the subject file's required fields)")
     if not rows:
         raise InputError("the table has no patients", path=path, expected="a row per patient")
     out, seen = [], {}

@@ -294,6 +294,8 @@ def _build(values: dict, path: Path, lines: dict, row: int | None = None) -> Sub
 
 SUBJECT_FIELDS = tuple(f.name for f in fields(Subject) if f.name != "source")
 """The fields a subject file (or a row of a patient table) may set."""
+REQUIRED_FIELDS = ("mass_kg", "height_m")
+"""The fields a subject file (and a patient table's every row) must set."""
 
 
 def subject_from_row(values: dict, path: str | Path, row: int, line: int | None = None,
@@ -321,7 +323,7 @@ def subject_from_row(values: dict, path: str | Path, row: int, line: int | None 
                 raise InputError(f"{name} is {raw!r}", path=path, row=row, line=line,
                                  column=name, expected="a number") from None
         out[name] = raw
-    for required in ("mass_kg", "height_m"):
+    for required in REQUIRED_FIELDS:
         if required not in out:
             raise InputError(f"no {required}", path=path, row=row, line=line, column=required,
                              expected="mass_kg and height_m in every row")
