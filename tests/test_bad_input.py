@@ -12,6 +12,7 @@ from fes_mujoco.cli import main
 from fes_mujoco.errors import InputError
 from fes_mujoco.gait.readers import load_gait, read_gait_csv
 from fes_mujoco.gait.template import TEMPLATE_FILE, fit_template, load_template
+from fes_mujoco.patient.population import load_patients
 from fes_mujoco.patient.subject import Subject, load_subject
 
 HEADER = "time_s,knee_flexion_deg,thigh_angle_deg,hip_x_m,hip_y_m,grf_x_N,grf_y_N,cop_x_m"
@@ -81,8 +82,21 @@ def test_non_increasing_time(tmp_path):
 
 
 def test_fewer_than_one_stride(tmp_path):
-    with pytest.raises(InputError, match=r"at least one stride"):
-        fit_template(read_gait_csv(_write(tmp_path, _good_rows(n=80))), 70.0)
+    path = _write(tmp_path, _good_rows(n=80))
+    with pytest.raises(InputError) as info:
+        fit_template(read_gait_csv(path), 70.0)
+    assert str(info.value) == (
+        f"{path}, column 'grf_y_N': no complete stride: 1 right heel strike in 0.79 s; expected "
+        "at least one whole stride: two right heel strikes 0.6 to 3 s apart (the vertical GRF "
+        "rising through 20 N)")
+
+
+def test_fewer_than_one_stride_in_opensim_files_names_the_grf_file_and_column(tmp_path):
+    ik, grf = _opensim_pair(tmp_path)
+    with pytest.raises(InputError, match=rf"^{grf}, column 'ground_force_vy': no complete "
+                       r"stride: 0 right heel strikes in 1.99 s; expected at least one whole "
+                       r"stride: two right heel strikes 0.6 to 3 s apart"):
+        fit_template(load_gait(ik, grf), 70.0)
 
 
 def test_radians_in_a_degree_column(tmp_path):
@@ -254,7 +268,7 @@ def test_absurd_value_in_an_opensim_grf_file(tmp_path):
 
 def test_a_stride_of_a_tenth_of_a_second(tmp_path):
     rec = read_gait_csv(_write(tmp_path, _good_rows(n=300, dt=0.002, period=0.1)))
-    with pytest.raises(InputError, match=r"gait.csv, column 'grf': a stride from t = .* lasts "
+    with pytest.raises(InputError, match=r"gait.csv, column 'grf_y_N': a stride from t = .* lasts "
                        r"0.1 s; expected walking strides of 0.6 to 3 s"):
         fit_template(rec, 70.0)
 
@@ -383,3 +397,94 @@ def test_cli_one_line_exit_2(tmp_path, capsys, content, message):
     assert main(["summary", "--gait", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0] and str(path) in err[0]
+
+
+# ---- review: errors name the file and line at fault, and the reader says what it assumed
+IK_LABELS = "time\tknee_angle_r\thip_flexion_r\tpelvis_tilt\tpelvis_tx\tpelvis_ty"
+GRF_LABELS = "time\tground_force_vx\tground_force_vy\tground_force_px"
+
+
+def _opensim_pair(tmp_path, ik_labels=IK_LABELS, grf_labels=GRF_LABELS):
+    ik = tmp_path / "ik.mot"
+    ik.write_text("Coordinates\nversion=1\ninDegrees=yes\nendheader\n" + ik_labels + "\n"
+                  + "\n".join(f"{i * 0.01:.2f}\t{-30 - 30 * np.sin(i / 10):.4f}\t10\t0\t0\t0.9"
+                              for i in range(200)) + "\n")
+    grf = tmp_path / "grf.mot"
+    grf.write_text("name grf\nendheader\n" + grf_labels + "\n0\t0\t0\t0\n3\t0\t0\t0\n")
+    return ik, grf
+
+
+@pytest.mark.parametrize("order", [1, -1])
+def test_a_missing_ik_column_names_the_ik_file_in_either_order(tmp_path, order):
+    ik, grf = _opensim_pair(tmp_path, IK_LABELS.replace("knee_angle_r", "knee_r"))
+    with pytest.raises(InputError) as info:
+        load_gait(*[ik, grf][::order])
+    assert str(info.value).startswith(f"{ik}, line 5: missing column 'knee_angle_r'; expected "
+                                      "an OpenSim IK file's columns time, knee_angle_r"), info
+
+
+def test_a_missing_grf_column_names_the_grf_file(tmp_path):
+    ik, grf = _opensim_pair(tmp_path, grf_labels=GRF_LABELS.replace("time", "t"))
+    with pytest.raises(InputError, match=rf"^{grf}, line 3: missing column 'time'; expected "
+                       "an OpenSim GRF file's columns"):
+        load_gait(grf, ik)
+
+
+@pytest.mark.parametrize("ik_labels, grf_labels, says", [
+    ("time\ta\tb\tc\td\te", "time\tx\ty\tz", "neither OpenSim coordinates nor"),
+    (IK_LABELS, IK_LABELS.rsplit("\t", 2)[0], "OpenSim coordinates (an IK file)"),
+])
+def test_two_files_that_cannot_be_told_apart_are_both_named(tmp_path, ik_labels, grf_labels,
+                                                           says):
+    ik, grf = _opensim_pair(tmp_path, ik_labels, grf_labels)
+    with pytest.raises(InputError) as info:
+        load_gait(ik, grf)
+    message = str(info.value)
+    assert message.startswith("cannot tell the IK file from the GRF file: ")
+    assert f"{ik} has {says}" in message and f"{grf} has " in message, message
+
+
+@pytest.mark.parametrize("suffix, where", [(".csv", "line 1"), (".parquet", "schema")])
+def test_a_patient_table_without_a_required_column_is_a_header_error(tmp_path, capsys, suffix,
+                                                                     where):
+    path = tmp_path / f"nomass{suffix}"
+    if suffix == ".csv":
+        path.write_text("patient,height_m\np1,1.7\np2,1.8\n")
+    else:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table({"patient": ["p1", "p2"], "height_m": [1.7, 1.8]}), path)
+    message = (f"{path}, {where}: missing column 'mass_kg'; expected columns mass_kg and "
+               "height_m (the subject file's required fields)")
+    with pytest.raises(InputError) as info:
+        load_patients(path)
+    assert str(info.value) == message
+    assert main(["cohort", "--patients-file", str(path), "--out", str(tmp_path / "c")]) == 2
+    assert capsys.readouterr().err.strip() == f"fes-mujoco: error: {message}"
+
+
+def test_a_patient_row_with_an_empty_mass_is_still_a_row_error(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("patient,mass_kg,height_m\np1,70,1.7\np2,,1.8\n")
+    with pytest.raises(InputError, match=rf"^{path}, row 2, line 3, column 'mass_kg': no "
+                       "mass_kg"):
+        load_patients(path)
+
+
+def test_ik_without_the_model_notes_the_pelvis_origin_as_hip(tmp_path, capsys):
+    ik, grf = _opensim_pair(tmp_path)
+    rec = load_gait(ik, grf)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"fes-mujoco: note: {ik}: the hip joint centre "
+                                               "is unknown"), err
+    assert "pelvis origin" in err[0] and "third --gait file" in err[0]
+    assert rec.notes == [err[0].removeprefix("fes-mujoco: note: ")]
+
+
+def test_ik_with_the_model_has_no_hip_note(recording_dir, capsys):
+    raw = recording_dir / "raw"
+    rec = load_gait(raw / "subject01_walk1_ik.mot", raw / "subject01_walk1_grf_15s.mot",
+                    raw / "subject01_simbody.osim")
+    assert "hip joint centre" not in capsys.readouterr().err
+    assert not any("hip joint centre" in n for n in rec.notes)
