@@ -316,7 +316,8 @@ def bench_cmd(args) -> int:
     from fes_mujoco.studies.io import write_json
 
     _output_file(args.json, "--json")
-    doc = bench(strides=args.strides, repeats=args.repeats, cohort_patients=args.cohort_patients)
+    cohort = {} if args.cohort_patients is None else {"cohort_patients": args.cohort_patients}
+    doc = bench(strides=args.strides, repeats=args.repeats, **cohort)
     if args.json:
         write_json(args.json, doc)
         print(f"wrote {args.json}")
@@ -522,9 +523,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--strides", type=_STRIDES, default=5)
     b.add_argument("--repeats", type=_number(int, *limits.REPEATS), default=3)
     b.add_argument("--json", type=Path)
-    b.add_argument("--cohort-patients", type=_number(int, 0, 100000), default=40,
+    b.add_argument("--cohort-patients", type=_number(int, 0, 100000), default=None,
                    metavar="N", help="patients of the cohort figure: runs/s on 1 and on all "
-                   "workers (0: skip it)")
+                   "workers (default 400; 0: skip it; with a few hundred or fewer the ratio "
+                   "understates the scaling: the last batches leave workers idle)")
     b.set_defaults(func=bench_cmd)
     f = sub.add_parser("fit-template", parents=[common], help="fit the periodic gait template")
     f.add_argument("--out", type=Path, required=True)

@@ -26,7 +26,7 @@ from fes_mujoco.studies.runner import RunSpec, execute
 
 PLANTS = ("replayed_grf", "contact")
 LOOPS = ("compiled", "python")
-COHORT_PATIENTS = 40  # patients of the cohort figure (fixed, afsmc, replayed_grf, 5 strides)
+COHORT_PATIENTS = 400  # patients of the cohort figure (fixed, afsmc, replayed_grf, 5 strides)
 
 
 def _spread(xs: list[float]) -> dict:
