@@ -5,10 +5,9 @@ synthetic cases with known answers."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from fes_mujoco.evaluation.metrics import LOST_LEG_RAD
 from fes_mujoco.sim.trace import Trace
 
 CONTACT_THRESHOLD_BW = 0.02  # vertical GRF above 2 % of body weight counts as foot contact
@@ -157,13 +156,13 @@ def grf_comparison(trace: Trace, body_weight_n: float, stride_time: float,
 
 
 
-LOST_RAD = math.radians(10.0)  # an error this large on either joint: the leg is lost (SPEC 9)
 
 
 
 def walked_strides(trace: Trace, stride_time: float) -> float:
-    """Strides until either joint's error first exceeds LOST_RAD (the whole run if never)."""
-    lost = np.flatnonzero(np.abs(trace.q_ref - trace.q).max(axis=1) > LOST_RAD)
+    """Strides until either joint's error first exceeds LOST_LEG_RAD (SPEC 9; the whole run if
+    never)."""
+    lost = np.flatnonzero(np.abs(trace.q_ref - trace.q).max(axis=1) > LOST_LEG_RAD)
     end = trace.t[lost[0]] if lost.size else trace.t[-1] + (trace.t[1] - trace.t[0])
     return float((end - trace.t[0]) / stride_time)
 

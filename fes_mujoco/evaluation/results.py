@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import math
 import platform
@@ -14,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fes_mujoco.evaluation import metrics
+from fes_mujoco.files import sha256_file
 from fes_mujoco.sim.trace import Trace
 
 RESULT_VERSION = 2  # bump when a field's name or meaning changes
@@ -67,10 +67,6 @@ def git_commit() -> tuple[str | None, bool | None]:
     return None, None
 
 
-def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> dict:
     """{"subject": [{path, sha256}], "gait": [...], "model": [...]}: the files a run read (the
     shipped subject and template when none are given, and the MJCF model)."""
@@ -81,7 +77,7 @@ def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> 
     model = models_dir()
     files = {"subject": [subject or DEFAULT_SUBJECT_FILE], "gait": list(gait or [TEMPLATE_FILE]),
              "model": [model / "scene.xml", model / "leg.xml"]}
-    return {k: [{"path": str(Path(f).resolve()), "sha256": sha256(f)} for f in v]
+    return {k: [{"path": str(Path(f).resolve()), "sha256": sha256_file(f)} for f in v]
             for k, v in files.items()}
 
 

@@ -79,7 +79,7 @@ def stride_kinematics(template: GaitTemplate, subject: Subject, hip_reference: s
     """Forward kinematics of one reference stride on the subject's segments; ``ankle`` False
     holds the foot at the orthosis angle (a locked ankle)."""
     r = ReferenceTable(template, subject, dt, hip_reference)
-    n = int(round(template.stride_time / dt))
+    n = r.stride_steps
     r.ensure(n)
 
     def col(name):

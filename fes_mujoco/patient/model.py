@@ -30,7 +30,6 @@ from fes_mujoco.patient.subject import (
 )
 
 SCENE_FILE = "scene.xml"  # the leg over a floor; includes leg.xml
-CONTACT_RADIUS = 0.01  # m, heel and toe spheres of the uncalibrated (subject) foot
 ROOT_ARMATURE = 1.0e4  # kg, added inertia on an imposed pelvis slide (see README)
 STOP_SOLREF = (0.002, 1.0)  # joint stops: (time constant s, damping ratio), see README
 STOP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # joint stops: MuJoCo impedance (dmin .. power)
@@ -389,7 +388,6 @@ def _set_ankle(spec: mujoco.MjSpec, g: LegGeometry, ankle: AnkleConfig) -> None:
     s.objtype, s.objname = mujoco.mjtObj.mjOBJ_SITE, "ankle"
 
 
-FOOT_POINTS = ("heel", "toe")  # the foot contacts leg.xml holds; a calibrated foot may add edges
 CONTACT_SENSOR_DATA = (0, 1, 3, 4, 5, 6)
 """mjtConDataField bits a foot sensor reports: found, force, dist, pos, normal, tangent."""
 CONTACT_SENSOR_DIM = 14
@@ -412,7 +410,7 @@ def _add_sole_geom(spec: mujoco.MjSpec, name: str):
     return geom
 
 
-def add_foot_sensors(spec: mujoco.MjSpec, names=FOOT_POINTS) -> None:
+def add_foot_sensors(spec: mujoco.MjSpec, names) -> None:
     """A MuJoCo contact sensor per foot point (heel, toe, and any edges) against the floor, so
     a plant reads its contacts from ``sensordata`` (and compiled code can too) instead of
     walking ``data.contact``. The normal points from the foot into the floor."""

@@ -252,14 +252,14 @@ def _fingerprint() -> str:
     import hashlib
     import inspect
 
-    from controllers import _jit, afsmc
+    from controllers import _jit, afsmc, allocation
     from fes_mujoco import constants
     from fes_mujoco.gait import reference
     from fes_mujoco.patient import muscles
     from fes_mujoco.sim import kernels, trace
 
     h = hashlib.sha1()
-    for module in (constants, reference, muscles, kernels, trace, _jit, afsmc):
+    for module in (constants, reference, muscles, kernels, trace, _jit, afsmc, allocation):
         h.update(inspect.getsource(module).encode())
     return h.hexdigest()[:12]
 

@@ -102,15 +102,26 @@ def _strength(p, qk: float, qh: float) -> np.ndarray:
                     for j, x in ((p.knee, qk), (p.hip, qh))])
 
 
+def _nominal(plant: Plant):
+    """(subject, geometry, muscle parameters) of the plant's nominal anthropometric model:
+    the subject's height and mass with Winter's fractions and SPEC 3.1's literature muscles."""
+    nominal = nominal_subject(plant.subject)
+    return nominal, leg_geometry(nominal), muscle_parameters(
+        nominal.mass_kg, nominal.height_m, nominal.fes_strength)
+
+
+def _stride(plant: Plant):
+    """(the plant's reference table, its steps per stride), the stride sampled."""
+    ref, n = plant.ref, plant.ref.stride_steps
+    ref.ensure(n)
+    return ref, n
+
+
 def input_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     """Nominal G (2x2, rad/s² per unit u): M(q)^-1 diag(mean flexor/extensor peak torque)
     averaged over one reference stride, on the nominal anthropometric model."""
-    nominal = nominal_subject(plant.subject)
-    geometry = leg_geometry(nominal)
-    p = muscle_parameters(nominal.mass_kg, nominal.height_m, nominal.fes_strength)
-    ref = plant.ref
-    n = plant.ref.stride_steps
-    ref.ensure(n)
+    _, geometry, p = _nominal(plant)
+    ref, n = _stride(plant)
     g = np.zeros((2, 2))
     idx = np.linspace(0, n - 1, samples).astype(int)
     for k in idx:
@@ -149,12 +160,8 @@ def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     """The closed-chain G averaged over the reference's stance, on the nominal
     anthropometric model: the foot pinned at the recording's COP, at the nominal sole's
     height below the nominal ankle (nothing of the plant's own foot or floor)."""
-    nominal = nominal_subject(plant.subject)
-    geometry = leg_geometry(nominal)
-    p = muscle_parameters(nominal.mass_kg, nominal.height_m, nominal.fes_strength)
-    ref = plant.ref
-    n = plant.ref.stride_steps
-    ref.ensure(n)
+    nominal, geometry, p = _nominal(plant)
+    ref, n = _stride(plant)
     g, count = np.zeros((2, 2)), 0
     for k in np.linspace(0, n - 1, samples).astype(int):
         if ref.grf_z[k] < STANCE_THRESHOLD_N:
@@ -173,9 +180,7 @@ def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
 
 def stance_load(plant: Plant) -> float:
     """Mean vertical GRF of the reference's stance, body weights."""
-    ref = plant.ref
-    n = plant.ref.stride_steps
-    ref.ensure(n)
+    ref, n = _stride(plant)
     loads = [f for f in ref.grf_z[:n] if f >= STANCE_THRESHOLD_N]
     return float(np.mean(loads)) / plant.subject.weight_n
 
@@ -197,9 +202,7 @@ def stance_aware(config: AfsmcConfig, plant: Plant) -> AfsmcConfig:
 def reference_partition(plant: Plant, n: int = MEMBERSHIPS,
                         margin: float = PARTITION_MARGIN) -> FuzzyPartition:
     """n memberships per state input spread over one stride's reference range plus a margin."""
-    ref = plant.ref
-    k = plant.ref.stride_steps
-    ref.ensure(k)
+    ref, k = _stride(plant)
     cols = (ref.knee, ref.knee_d, ref.hip, ref.hip_d)
     return FuzzyPartition.uniform([min(c[:k]) for c in cols], [max(c[:k]) for c in cols],
                                   n, margin)
@@ -314,11 +317,10 @@ def nominal_model(plant: Plant) -> NominalModel:
     """The nominal model a controller may use (``controllers.protocol.NominalModel``): the
     subject's height and mass with Winter's fractions and SPEC 3.1's literature muscles, the
     reference's inverse dynamics on it and the stimulation that would produce it."""
-    nominal = nominal_subject(plant.subject)
-    geometry = leg_geometry(nominal)
-    params = muscle_parameters(nominal.mass_kg, nominal.height_m, nominal.fes_strength)
+    nominal, geometry, params = _nominal(plant)
     idx, tau = reference_torques(plant, FEEDFORWARD_EVERY, geometry)
-    need = np.minimum(required_activation(plant, geometry, params, FEEDFORWARD_EVERY), 1.0)
+    need = np.minimum(required_activation(plant, geometry, params, FEEDFORWARD_EVERY,
+                                          torques=(idx, tau)), 1.0)
     signed = np.column_stack([need[:, 0] - need[:, 1], need[:, 2] - need[:, 3]])
     u = invert_activation(signed, FEEDFORWARD_EVERY * plant.dt)
     h = FEEDFORWARD_EVERY * plant.dt  # the samples' spacing, s (idx = 0, 5, 10, ... steps)

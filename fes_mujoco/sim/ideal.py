@@ -52,7 +52,7 @@ class IdealTorques:
         self.frequency_hz = frequency_hz
         self.w = 2 * math.pi * frequency_hz
         r = plant.ref
-        n = int(round(plant.template.stride_time / plant.dt))
+        n = r.stride_steps
         r.ensure(n)
         q = (float(np.mean(r.knee[:n])), float(np.mean(r.hip[:n])))
         self.inertia = np.diag(dynamics.mass_matrix(self.geometry, q)).copy()

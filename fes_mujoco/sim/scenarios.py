@@ -131,13 +131,14 @@ def _capacity(jm, x: float, xd: float) -> tuple[float, float]:
 
 
 def required_activation(plant: Plant, geometry=None, params: MuscleParameters | None = None,
-                        every: int = 5) -> np.ndarray:
+                        every: int = 5, torques=None) -> np.ndarray:
     """(n, 4) the least activation of each muscle (MUSCLES order) that produces the reference's
     inverse-dynamics torque over one stride, with the passive torque and eqs 27-28 at the
     reference's angle and velocity, one muscle of a pair at a time; > 1 means out of reach.
     On the plant's segments and muscles, or a nominal model's ``geometry`` and ``params``;
-    rows at ``reference_torques``' step indices."""
-    idx, tau = reference_torques(plant, every, geometry)
+    rows at ``reference_torques``' step indices (``torques``: that call's answer, when the
+    caller has it already)."""
+    idx, tau = torques if torques is not None else reference_torques(plant, every, geometry)
     p, r = params or plant.muscles.params, plant.ref
     out = np.zeros((len(idx), 4))
     for row, k in enumerate(idx):
@@ -236,11 +237,13 @@ class DisturbanceRule:
 
 
 def disturbance_rule(plant: Plant, demands: list[WindowDemand] | None = None,
-                     ) -> DisturbanceRule:
-    """SPEC 8's disturbance magnitude for this plant's subject and reference."""
+                     peak: tuple[float, float] | None = None) -> DisturbanceRule:
+    """SPEC 8's disturbance magnitude for this plant's subject and reference (``demands``,
+    ``peak``: ``window_demands`` and ``peak_reference_torques`` when the caller has them)."""
     demands = window_demands(plant) if demands is None else demands
+    peak = peak_reference_torques(plant) if peak is None else peak
     reach = min(w.reach_limit() for w in demands)
-    return DisturbanceRule(DISTURBANCE_PEAK_FACTOR * peak_reference_torques(plant)[1], reach)
+    return DisturbanceRule(DISTURBANCE_PEAK_FACTOR * peak[1], reach)
 
 
 def demand_along_run(plant: Plant, scenario: Scenario, every: int = 5,
@@ -414,14 +417,15 @@ def make_scenario(name: str, plant: Plant, seed: int, strides: int | None = None
     dt = plant.config.control_dt
     n = int(round(strides * plant.template.stride_time / dt))
     rng = np.random.default_rng(seed)
-    torque, white_sd = process_noise(rng, n, dt, peak_reference_torques(plant), noise)
+    peak = peak_reference_torques(plant)
+    torque, white_sd = process_noise(rng, n, dt, peak, noise)
     variation = smooth_variation(rng, np.arange(n) * dt, 24) if spec.varies_parameters else None
     scenario = Scenario(name, torque, plant.muscles.params, variation, spec.fatigue,
                         fatigue_tau_s=plant.subject.fatigue_tau_s, noise_level=noise,
                         noise_white_sd=(float(white_sd[0]), float(white_sd[1])))
     if spec.pushes:
         demands = window_demands(plant)
-        rule = scenario.rule = disturbance_rule(plant, demands)
+        rule = scenario.rule = disturbance_rule(plant, demands, peak)
         scenario.disturbance_nm = rule.magnitude_nm if disturbance_nm is None else \
             float(disturbance_nm)
         scenario.windows = disturbance_windows(plant.template.stride_time)

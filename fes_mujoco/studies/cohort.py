@@ -89,8 +89,12 @@ class CohortRun:
 
 def run_key(patient: Patient, spec: RunSpec) -> str:
     """PATIENT-SCENARIO-CONTROLLER-PLANT-sSEED (a plain name: a part key or a file name)."""
-    slug = controller_spec(spec.controller).slug
-    return f"{patient.id}-{spec.scenario}-{slug}-{spec.plant}-s{spec.seed}"
+    return _key(patient.id, spec.scenario, spec.controller, spec.plant, spec.seed)
+
+
+def _key(patient_id: str, scenario: str, controller: str, plant: str, seed: int) -> str:
+    slug = controller_spec(controller).slug
+    return f"{patient_id}-{scenario}-{slug}-{plant}-s{seed}"
 
 
 def plan(patients: list[Patient], scenarios, controller: str, plant: str, seeds: int,
@@ -140,14 +144,16 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run_batch(batch: list[CohortRun], template, traces: bool = False, inputs=None) -> dict:
+def run_batch(batch: list[CohortRun], template, traces: bool = False, inputs=None,
+              max_memory_gb: float | None = None) -> dict:
     """Run a batch on this worker: {"table": its rows (pa.Table), "traces": {key: Parquet
     bytes}, "info": the worker, each run's time (s), setup and loop time, memory}."""
     start = time.perf_counter()
     results, series, run_s = [], {}, []
     for r in batch:
         t0 = time.perf_counter()
-        run = execute(r.spec, r.patient.subject, template, inputs=inputs)
+        run = execute(r.spec, r.patient.subject, template, inputs=inputs,
+                      max_memory_gb=max_memory_gb)
         result = run.result
         result["patient"] = r.patient.parameters()
         results.append(result)
@@ -169,10 +175,11 @@ def run_batch(batch: list[CohortRun], template, traces: bool = False, inputs=Non
     return {"table": table, "traces": series, "info": info}
 
 
-def record_run(run: CohortRun, template, inputs=None, progress=None) -> bytes:
+def record_run(run: CohortRun, template, inputs=None, progress=None,
+               max_memory_gb: float | None = None) -> bytes:
     """The rerun recording of one cohort run (run again: runs are deterministic)."""
     return encode_recording(execute(run.spec, run.patient.subject, template, progress,
-                                    inputs=inputs))
+                                    inputs=inputs, max_memory_gb=max_memory_gb))
 
 
 # ---- the command
@@ -229,7 +236,8 @@ def cohort(out: Path, patients: list[Patient], scenarios=("fixed",), controller:
             shared = engine.share(template)
             compute_start = time.perf_counter()
             for j, value in engine.unordered(run_batch, [parts[i] for i in todo], shared,
-                                             traces=traces, inputs=inputs):
+                                             traces=traces, inputs=inputs,
+                                             max_memory_gb=max_memory_gb):
                 i = todo[j]
                 with store.part(keys[i], metas[i]) as part:
                     part.write_with("runs.parquet", lambda p, t=value["table"]: pq.write_table(
@@ -260,8 +268,9 @@ def cohort(out: Path, patients: list[Patient], scenarios=("fixed",), controller:
             if rrd_worst:
                 chosen = [by_key[row["_key"]] for row in sorted(
                     (r for rs in worst.values() for r in rs), key=_badness)[:rrd_worst]]
-                for run, data in zip(chosen, engine.ordered(record_run, chosen, shared,
-                                                            inputs=inputs), strict=True):
+                for run, data in zip(chosen, engine.ordered(
+                        record_run, chosen, shared, inputs=inputs,
+                        max_memory_gb=max_memory_gb), strict=True):
                     folder.write_bytes(f"recordings/{run.key}.rrd", data, "the recording")
         shares = paper_shares(rows, scenarios)
         summary["shares"] = shares
@@ -310,16 +319,20 @@ def speed_summary(infos: list[dict], runs_done: int, compute_s: float) -> dict:
 
 
 # ---- what the table shows
+def _lost(row: dict) -> bool:
+    """A row of a run that lost the leg (SPEC 9) or stopped early."""
+    return bool(row.get("lost_leg")) or not row.get("completed")
+
+
 def _badness(row: dict):
-    lost = bool(row.get("lost_leg")) or not row.get("completed")
-    return (not lost, -(row.get("mae_mean_deg") or math.inf))
+    return (not _lost(row), -(row.get("mae_mean_deg") or math.inf))
 
 
 def _meets(row: dict) -> dict:
     """Whether a run meets the paper's Table 1 row of its scenario: the mean MAE alone, and
     every column (mean MAE, knee and hip max, ATMA); a lost leg meets nothing."""
     paper = paper_row(row["controller"], row["scenario"])
-    lost = bool(row.get("lost_leg")) or not row.get("completed")
+    lost = _lost(row)
     if paper is None:
         return {"mae": None, "row": None, "failed": lost}
     mae = not lost and (row.get("mae_mean_deg") or math.inf) <= paper[4]
@@ -346,8 +359,7 @@ def paper_shares(rows: list[dict], scenarios) -> dict:
             if n else None,
             "meet_row_share": sum(all(m["row"] for m in v) for v in by_patient.values()) / n
             if n else None,
-            "lost_leg_runs": sum(bool(r.get("lost_leg")) or not r.get("completed")
-                                 for r in sel),
+            "lost_leg_runs": sum(_lost(r) for r in sel),
             "failure_rate": sum(_meets(r)["failed"] for r in sel) / len(sel) if sel else None,
             "paper_row": paper_row(sel[0]["controller"], scenario) if sel else None}
     return out
@@ -359,8 +371,8 @@ def worst_runs(rows: list[dict], scenarios, n: int = WORST) -> dict:
     for scenario in scenarios:
         sel = sorted((r for r in rows if r["scenario"] == scenario), key=_badness)[:n]
         for r in sel:
-            r["_key"] = (f"{r['patient']}-{r['scenario']}-{controller_spec(r['controller']).slug}"
-                         f"-{r['plant']}-s{r['seed']}")
+            r["_key"] = _key(r["patient"], r["scenario"], r["controller"], r["plant"],
+                             r["seed"])
         out[scenario] = sel
     return out
 
@@ -509,7 +521,7 @@ def report(rows, scenarios, shares, worst, figs, summary, command, reproduce, co
             lines.append(f"| {r['patient']} | {r['seed']} | {_fmt(r.get('mae_mean_deg'))} | "
                          f"{_fmt(r.get('max_knee_deg'))} | {_fmt(r.get('max_hip_deg'))} | "
                          f"{_fmt(r.get('atma_pct'), '.1f')} | "
-                         f"{'yes' if r.get('lost_leg') or not r.get('completed') else 'no'} | "
+                         f"{'yes' if _lost(r) else 'no'} | "
                          f"{_fmt(r.get('fes_strength'))} | {_fmt(r.get('mass_kg'), '.1f')} | "
                          f"{_fmt(r.get('fatigue_tau_s'), '.1f')} | "
                          f"{_fmt(r.get('passive_scale'))} | `{cmd}` |")

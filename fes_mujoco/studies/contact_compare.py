@@ -151,7 +151,8 @@ def compare_contact(out, strides: int = 5, seeds: int = 5, controller: str = "af
             progress.begin(f"{label} seed {seed}")
             spec = RunSpec(controller=ctrl, plant=plant, scenario="fixed", seed=seed,
                            strides=strides, ankle=AnkleConfig(mode=ankle), convergence=False)
-            run = execute(spec, subject, template, progress, inputs=inputs)
+            run = execute(spec, subject, template, progress, inputs=inputs,
+                          max_memory_gb=max_memory_gb)
             metrics = dict(run.result["metrics"])
             if not plant_class(plant).has_foot:  # its "foot" GRF is the recording's own
                 metrics.update(grf_comparison(run.trace, bw, stride, 100 * template.toe_off_phase))
@@ -173,7 +174,7 @@ def compare_contact(out, strides: int = 5, seeds: int = 5, controller: str = "af
             for label, changes in SENSITIVITY[1:]:
                 progress.begin(f"contact: {label}")
                 run = execute(sensitivity_spec(base, changes), subject, template, progress,
-                              inputs=inputs)
+                              inputs=inputs, max_memory_gb=max_memory_gb)
                 doc["sensitivity"].append({"label": label, "completed": run.result["completed"],
                                            "metrics": run.result["metrics"]})
                 table.append({**run.result, "setting": label})

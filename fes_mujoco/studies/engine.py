@@ -159,7 +159,7 @@ class Engine:
                 for item in items]
 
     def ordered(self, fn: Callable, items: list, *args, progress=None, labels=None,
-                weights=None, **kwargs) -> Iterator:
+                **kwargs) -> Iterator:
         """``fn(item, *args, **kwargs)`` for each item, yielded in the items' order. Here each
         call gets ``progress`` (``io.Progress``) as the loop's own, after ``progress.begin``
         with its label; on a cluster the bar moves as each result arrives."""
@@ -175,7 +175,7 @@ class Engine:
             for i, future in enumerate(futures):
                 value = _result(future)
                 if progress is not None:
-                    progress.finished(labels[i], 1 if weights is None else weights[i])
+                    progress.finished(labels[i])
                 yield value
         finally:
             self._cancel(futures)
@@ -204,9 +204,3 @@ class Engine:
             self.client.cancel([f for f in futures if not f.done()])
         except Exception:  # noqa: BLE001 - the client is going away with the error raised
             pass
-
-    def on_workers(self, fn: Callable) -> dict:
-        """``fn()`` on every worker (here: in this process), by worker address."""
-        if self.local:
-            return {"local": fn()}
-        return self.client.run(fn)

@@ -48,14 +48,13 @@ def save(fig: Figure, stem, out=None) -> list[Path]:
 
 
 def disturbance_windows(scenario, t: np.ndarray) -> list[tuple[float, float]]:
-    """(start, end) s of each span of ``t`` in which the scenario pushes (none without one)."""
-    push = getattr(scenario, "disturbance", None)
-    if push is None or len(t) == 0:
+    """(start, end) s of the scenario's pushes (``Scenario.windows``) within the span of ``t``
+    (none without pushes, or at 0 N·m)."""
+    windows = getattr(scenario, "windows", ())
+    if not windows or not getattr(scenario, "disturbance_nm", 0.0) or len(t) == 0:
         return []
-    on = np.array([push(float(x)) != 0.0 for x in t])
-    edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
-    return [(float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in zip(edges[::2], edges[1::2],
-                                                                        strict=True)]
+    end_t = float(t[-1])
+    return [(float(a), min(float(b), end_t)) for a, b, _ in windows if a < end_t]
 
 
 def _shade(axes, windows) -> None:

@@ -92,6 +92,13 @@ class RunSpec:
             raise InputError(f"{self.controller} runs scenario 'fixed' without process noise "
                              "(noise 'off'): it is the plant's ceiling, not a controller")
 
+    def plant_config(self) -> PlantConfig:
+        """The plant's configuration for this run."""
+        return PlantConfig(physics_dt=self.physics_dt, control_dt=self.control_dt,
+                           contact=self.contact, ankle=self.ankle,
+                           support_frequency_hz=self.support_frequency_hz,
+                           foot_load_filter_s=self.foot_load_filter_s)
+
     @property
     def noise_level(self) -> str:
         """The process-noise level this run uses."""
@@ -145,10 +152,7 @@ def check_cache_for(specs, subject: Subject | None = None, template: GaitTemplat
             continue
         subject = subject or default_subject()
         template = template or load_template()
-        plant = make_plant(spec.plant, subject, template,
-                           PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt,
-                                       contact=spec.contact, ankle=spec.ankle,
-                                       support_frequency_hz=spec.support_frequency_hz))
+        plant = make_plant(spec.plant, subject, template, spec.plant_config())
         duration = control_steps(spec, template) * spec.control_dt
         path, key, n = optimal_setup.entry_path(plant, duration, lambda_oc)
         if path in seen:
@@ -159,16 +163,18 @@ def check_cache_for(specs, subject: Subject | None = None, template: GaitTemplat
             return
 
 
-def _setup(spec: RunSpec, subject: Subject, template: GaitTemplate, resolve: bool):
+def _setup(spec: RunSpec, subject: Subject, template: GaitTemplate, resolve: bool,
+           scenario=None):
     """(plant, scenario, control steps, probed controller, its resolved configuration,
-    partition): a controller that cannot run raises InputError here, before the run."""
-    config = PlantConfig(physics_dt=spec.physics_dt, control_dt=spec.control_dt,
-                         contact=spec.contact, ankle=spec.ankle,
-                         support_frequency_hz=spec.support_frequency_hz,
-                         foot_load_filter_s=spec.foot_load_filter_s)
+    partition): a controller that cannot run raises InputError here, before the run.
+    ``scenario``: the one a run of the same spec made already (the loops only read it)."""
+    config = spec.plant_config()
     plant = make_plant(spec.plant, subject, template, config)
-    scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides, spec.noise_level,
-                                spec.disturbance_nm)
+    if scenario is None:
+        scenario, n = make_scenario(spec.scenario, plant, spec.seed, spec.strides,
+                                    spec.noise_level, spec.disturbance_nm)
+    else:
+        n = control_steps(spec, template)
     entry = controller_spec(spec.controller)
     controller, controller_config, partition = entry.build(
         plant, n * config.control_dt, memberships=spec.memberships, overrides=spec.overrides,
@@ -198,10 +204,12 @@ def _schedule(spec: RunSpec, scenario, controller):
 
 
 def companion_run(spec: RunSpec, subject: Subject, template: GaitTemplate,
-                  compiled: bool | None = None):
+                  compiled: bool | None = None, scenario=None):
     """(trace, scenario) of SPEC 9's companion run: the same run started
-    CONVERGENCE_OFFSET_RAD off the reference (more flexed) on both joints, at rest."""
-    plant, scenario, n, controller, _, _ = _setup(spec, subject, template, resolve=False)
+    CONVERGENCE_OFFSET_RAD off the reference (more flexed) on both joints, at rest
+    (``scenario``: the main run's, which it shares; else made again)."""
+    plant, scenario, n, controller, _, _ = _setup(spec, subject, template, resolve=False,
+                                                  scenario=scenario)
     r = plant.ref
     plant.reset(q=(r.knee[0] + CONVERGENCE_OFFSET_RAD, r.hip[0] + CONVERGENCE_OFFSET_RAD),
                 qd=(0.0, 0.0))
@@ -211,11 +219,11 @@ def companion_run(spec: RunSpec, subject: Subject, template: GaitTemplate,
 
 
 def companion_convergence(spec: RunSpec, subject: Subject, template: GaitTemplate,
-                          compiled: bool | None = None) -> dict:
+                          compiled: bool | None = None, scenario=None) -> dict:
     """SPEC 9's convergence from the companion run: the first time after which |e| < 2 deg on
     both joints holds for a stride; None when it never does or when that run later loses the
     leg (``convergence_settled_s`` keeps the first, ``convergence_lost_leg_s`` the second)."""
-    trace, scenario = companion_run(spec, subject, template, compiled)
+    trace, scenario = companion_run(spec, subject, template, compiled, scenario)
     e = trace.q_ref - trace.q
     lost = metrics.lost_leg_s(trace.t, e, scenario.windows, trace.stop)
     settled = metrics.convergence_s(trace.t, e, template.stride_time)
@@ -226,12 +234,12 @@ def companion_convergence(spec: RunSpec, subject: Subject, template: GaitTemplat
 
 def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplate | None = None,
             progress=None, rrd: Path | None = None, resolve: bool = False,
-            compiled: bool | None = None, timeseries: Path | None = None,
-            inputs: dict | None = None, max_memory_gb: float | None = None) -> Run:
+            compiled: bool | None = None, inputs: dict | None = None,
+            max_memory_gb: float | None = None) -> Run:
     """Build the plant, scenario and controller, run the closed loop, score it (with SPEC 9's
     companion run for convergence when ``spec.convergence``); with ``rrd``, write the rerun
-    recording there too (see ``write_recording``), with ``timeseries`` the time series as
-    Parquet (both whole, and also when the run stopped early). ``compiled``: which loop (see
+    recording there too (see ``write_recording``; whole, and also when the run stopped
+    early). ``compiled``: which loop (see
     ``run_closed_loop``; the same trace either way). ``inputs``: the files read
     (``evaluation.results.input_files``), for the provenance; the shipped ones when neither
     subject nor template is given. A run whose estimated memory is over the limit
@@ -263,7 +271,7 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     metrics_["convergence_s"] = None
     if spec.convergence:
         companion_start = time.perf_counter()
-        metrics_.update(companion_convergence(spec, subject, template, compiled))
+        metrics_.update(companion_convergence(spec, subject, template, compiled, scenario))
         companion_s = time.perf_counter() - companion_start
     else:
         companion_s = 0.0
@@ -302,24 +310,20 @@ def execute(spec: RunSpec, subject: Subject | None = None, template: GaitTemplat
     run = Run(spec, result, trace, plant, controller, scenario)
     if rrd is not None:
         write_recording(run, rrd)
-    if timeseries is not None:
-        from fes_mujoco.evaluation.table import write_timeseries
-
-        write_timeseries(trace, timeseries, {k: result[k] for k in ("controller", "plant",
-                                                                    "scenario", "seed")})
-        result["timeseries"] = str(timeseries)
     return run
 
 
 def execute_light(spec: RunSpec, subject: Subject | None = None,
                   template: GaitTemplate | None = None, progress=None, resolve: bool = False,
                   inputs: dict | None = None, recording: bool = False,
-                  keep_trace: bool = False) -> tuple[Run, bytes | None]:
+                  keep_trace: bool = False,
+                  max_memory_gb: float | None = None) -> tuple[Run, bytes | None]:
     """``execute`` for a run done elsewhere (an ``engine.Engine`` worker): the Run without its
     plant and controller, its trace only when ``keep_trace``, its scenario without the
     per-step arrays (the pushes stay), and its recording's bytes when ``recording`` (None
     otherwise): small enough to send back."""
-    run = execute(spec, subject, template, progress, resolve=resolve, inputs=inputs)
+    run = execute(spec, subject, template, progress, resolve=resolve, inputs=inputs,
+                  max_memory_gb=max_memory_gb)
     data = encode_recording(run) if recording else None
     light = replace(run.scenario, noise=run.scenario.noise[:0], variation=None, external=None,
                     muscle_rows=None)

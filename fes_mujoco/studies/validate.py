@@ -159,7 +159,7 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
                  for s in specs]
         runs = engine.ordered(_run_one, list(zip(specs, wants, strict=True)), *shared,
                               progress=progress, labels=labels, resolve=resolve,
-                              inputs=inputs)
+                              inputs=inputs, max_memory_gb=max_memory_gb)
         for spec, label, (run, data) in zip(specs, labels, runs, strict=True):
             key = recording_id(spec.scenario, spec.plant, spec.seed, spec.controller)
             results.append(run.result)
@@ -210,11 +210,13 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
     return folder.exit_code, results
 
 
-def _run_one(item, subject, template, progress=None, resolve=False, inputs=None):
+def _run_one(item, subject, template, progress=None, resolve=False, inputs=None,
+             max_memory_gb=None):
     """One validate run on the engine: (Run without plant, its recording's bytes or None)."""
     spec, (recording, keep_trace) = item
     return execute_light(spec, subject, template, progress, resolve=resolve, inputs=inputs,
-                         recording=recording, keep_trace=keep_trace)
+                         recording=recording, keep_trace=keep_trace,
+                         max_memory_gb=max_memory_gb)
 
 
 def _results(engine: Engine, specs: list[RunSpec], labels: list[str], subject, template,
