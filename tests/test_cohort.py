@@ -23,7 +23,7 @@ from scipy import stats
 from fes_mujoco.errors import InputError
 from fes_mujoco.patient import population as pop
 from fes_mujoco.patient import subject as sj
-from fes_mujoco.studies.cohort import TIMING_COLUMNS, cohort
+from fes_mujoco.studies.cohort import TIMING_COLUMNS, cohort, worst_runs
 
 N = 4000  # patients for the statistics (pure numpy: about a second)
 
@@ -190,8 +190,18 @@ def test_cohort_on_two_workers_equals_the_serial_cohort(serial, tmp_path):
     trusted_manifest(tmp_path)
 
 
+def test_worst_runs_are_lost_legs_first_then_the_largest_mae(serial):
+    rows = _table(serial).to_pylist()
+    worst = worst_runs(rows, ("fixed", "fatigue"), n=1)
+    for scenario, (w,) in worst.items():
+        sel = [r for r in rows if r["scenario"] == scenario]
+        lost = [r for r in sel if r["lost_leg"] or not r["completed"]]
+        assert w["mae_mean_deg"] == max(r["mae_mean_deg"] for r in (lost or sel))
+        assert w["_key"] == f"{w['patient']}-{scenario}-afsmc-replayed_grf-s{w['seed']}"
+
+
 def test_worst_patient_reproduces_alone(serial):
-    row = _table(serial).to_pylist()[0]
+    row = worst_runs(_table(serial).to_pylist(), ("fatigue",), n=1)["fatigue"][0]
     from fes_mujoco.patient.subject import load_subject
     from fes_mujoco.studies.runner import RunSpec, execute
 

@@ -271,6 +271,29 @@ def test_two_runs_onto_one_json_file(tmp_path):
         assert p.wait(timeout=300) in (0, 1), p.stderr.read()
     assert json.loads(target.read_text())["seed"] in (1, 2)
     assert list(tmp_path.glob(f"{files.TMP_PREFIX}*")) == []
+    # the two runs above rarely overlap in their writes: make two writers overlap, one (A)
+    # holding its file open half written while another (B) writes the same target whole
+    target = tmp_path / "overlap.json"
+    held = subprocess.Popen([sys.executable, "-c", HELD_WRITER, str(target), "A"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert held.stdout.readline().strip() == "half"
+    assert not target.exists()  # A's half is not where a reader looks
+    done = subprocess.run([sys.executable, "-c", HELD_WRITER, str(target), "B"], input="\n",
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert target.read_bytes() == b"B" * (2 << 20)
+    held.communicate("\n", timeout=60)
+    assert held.returncode == 0
+    assert target.read_bytes() == b"A" * (2 << 20)  # the last rename wins, whole
+    assert list(tmp_path.glob(f"{files.TMP_PREFIX}*")) == []
+
+
+HELD_WRITER = ("import sys; from fes_mujoco import files\n"
+               "with files.atomic_open(sys.argv[1]) as f:\n"
+               "    f.write(sys.argv[2].encode() * (1 << 20)); f.flush()\n"
+               "    print('half', flush=True); sys.stdin.readline()\n"
+               "    f.write(sys.argv[2].encode() * (1 << 20))\n")
+"""Writes 2 MB of one letter to argv[1] through atomic_open, pausing half way for a line."""
 
 
 CRASH = ("import sys; import fes_mujoco.studies.validate as v, fes_mujoco.studies.runner as r; "

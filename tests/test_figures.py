@@ -8,6 +8,7 @@ import pytest
 from matplotlib.collections import PolyCollection
 from PIL import Image
 
+from fes_mujoco.gait.strides import fold
 from fes_mujoco.patient.muscles import MUSCLES
 from fes_mujoco.studies.figures import (
     disturbance_windows,
@@ -52,9 +53,12 @@ def test_run_figure_panels(pushed):
         assert names == [m.replace("_", " ") for m in MUSCLES], label
     fatigue = _panel(fig, "fatigue gain").get_lines()[0]
     np.testing.assert_array_equal(fatigue.get_ydata(), tr.fatigue[:, 0])
-    for ax in fig.axes:  # every panel shades the push
+    for ax in fig.axes:  # every panel shades the push, where it is
         spans = [p for p in ax.patches if p.get_facecolor()[:3] != (1, 1, 1)]
         assert len(spans) == len(windows) == 2
+        for span, (a, b) in zip(spans, windows, strict=True):
+            x = span.get_patch_transform().transform(span.get_path().vertices)[:, 0]
+            np.testing.assert_allclose((x.min(), x.max()), (a, b), atol=1e-9)
 
 
 def test_stride_figure_bands(pushed):
@@ -64,6 +68,13 @@ def test_stride_figure_bands(pushed):
         axes = [a for a in fig.axes if a.get_ylabel() == label]
         assert axes and all(any(isinstance(c, PolyCollection) for c in a.collections)
                             for a in axes), label
+    # the band is mean ± SD over strides, on the same fold of the trace
+    e = np.degrees(fold(tr.t, tr.q_ref[:, 0] - tr.q[:, 0], pushed.plant.template.stride_time,
+                        101, skip_first=False))
+    m, sd = e.mean(axis=0), e.std(axis=0)
+    knee = [a for a in fig.axes if a.get_ylabel() == "knee error (deg)"][0]
+    y = knee.collections[0].get_paths()[0].vertices[:, 1]
+    np.testing.assert_allclose((y.min(), y.max()), ((m - sd).min(), (m + sd).max()), rtol=1e-9)
     stim = [a for a in fig.axes if a.get_ylabel() == "stimulation"][0]
     for band in stim.collections:
         y = band.get_paths()[0].vertices[:, 1]

@@ -21,6 +21,18 @@ from fes_mujoco.patient.model import (
 from fes_mujoco.sim.plants import PLANTS, PlantConfig, make_plant, substeps
 
 
+def _pose(plant, q, qd, tau, acc) -> None:
+    """The replayed plant put in state (q, qd), passive torques tau on its joint actuators and
+    the hip's acceleration acc (x, z) as gravity's opposite (how the plant applies it)."""
+    m, d = plant.model, plant.data
+    mujoco.mj_resetData(m, d)
+    d.qpos[plant._qk], d.qpos[plant._qh] = q
+    d.qvel[plant._vk], d.qvel[plant._vh] = qd
+    m.opt.gravity[:] = (-acc[0], 0.0, -9.81 - acc[1])
+    d.ctrl[m.actuator("knee_passive").id] = tau[0]
+    d.ctrl[m.actuator("hip_passive").id] = tau[1]
+
+
 @pytest.mark.parametrize("with_grf", [False, True])
 def test_replayed_grf_accelerations_equal_analytic(with_grf):
     plant = make_plant("replayed_grf")
@@ -34,12 +46,7 @@ def test_replayed_grf_accelerations_equal_analytic(with_grf):
         acc = rng.uniform(-6, 6, 2)
         force = rng.uniform([-150, 0], [150, 900]) if with_grf else np.zeros(2)
         cop, hip_z = rng.uniform(-0.3, 0.4), rng.uniform(0.85, 0.98)
-        mujoco.mj_resetData(m, d)
-        d.qpos[plant._qk], d.qpos[plant._qh] = q
-        d.qvel[plant._vk], d.qvel[plant._vh] = qd
-        m.opt.gravity[:] = (-acc[0], 0.0, -9.81 - acc[1])
-        d.ctrl[m.actuator("knee_passive").id] = tau[0]
-        d.ctrl[m.actuator("hip_passive").id] = tau[1]
+        _pose(plant, q, qd, tau, acc)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         d.qfrc_applied[:] = 0.0
@@ -69,12 +76,7 @@ def test_joint_stops_equal_the_analytic_stop_law():
             if (i >> j) % 2:
                 q[j] = lim[i % 3 == 0] + (beyond[j] if i % 3 == 0 else -beyond[j])
         qd, tau, acc = rng.uniform(-8, 8, 2), rng.uniform(-200, 200, 2), rng.uniform(-6, 6, 2)
-        mujoco.mj_resetData(m, d)
-        d.qpos[plant._qk], d.qpos[plant._qh] = q
-        d.qvel[plant._vk], d.qvel[plant._vh] = qd
-        m.opt.gravity[:] = (-acc[0], 0.0, -9.81 - acc[1])
-        d.ctrl[m.actuator("knee_passive").id] = tau[0]
-        d.ctrl[m.actuator("hip_passive").id] = tau[1]
+        _pose(plant, q, qd, tau, acc)
         mujoco.mj_forward(m, d)
         active += d.nefc > 0
         got = np.array([d.qacc[plant._vk], d.qacc[plant._vh]])

@@ -145,9 +145,14 @@ def test_bench_json_has_the_spec_fields(tmp_path, monkeypatch):
 
     doc = bench.bench(strides=1, repeats=1, progress=lambda *_: None, cohort_patients=4)
     assert isinstance(doc["bare_us_per_step"], float) and doc["bare_us_per_step"] > 0
+    from fes_mujoco.studies.engine import default_workers
+
     cohort = doc["cohort"]["by_workers"]  # 1 worker and one per core, side by side
-    assert 1 in cohort and all(0 < c["setup_share"] < 1 and c["runs_per_s"] > 0
-                               for c in cohort.values())
+    assert set(cohort) == {1, default_workers()}
+    assert all(0 < c["setup_share"] < 1 and c["runs_per_s"] > 0 for c in cohort.values())
+    if default_workers() > 1:
+        assert doc["cohort"]["speedup"] == pytest.approx(
+            cohort[default_workers()]["runs_per_s"] / cohort[1]["runs_per_s"])
     for key in ("closed_loop_us_per_step", "ratio_to_bare", "realtime_factor"):
         assert set(doc[key]) == {"replayed_grf", "contact"}
     for plant in ("replayed_grf", "contact"):
