@@ -156,12 +156,24 @@ def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out, load):  # pragma:
                 prev[PREV.lead_d], prev[PREV.lead_d + 1] = dk, dh
             if limit > 0.0:
                 dk, dh = min(limit, max(-limit, dk)), min(limit, max(-limit, dh))
-            uk, uh = uk + lead * dk, uh + lead * dh
+            tk, th = lead * dk, lead * dh
         else:
             rate = lead / dt
-            uk, uh = uk + rate * (uk - pk), uh + rate * (uh - ph)
+            tk, th = rate * (uk - pk), rate * (uh - ph)
+        uk, uh = uk + tk, uh + th
         uk = min(1.0, max(-1.0, uk)) if uk == uk else uk
         uh = min(1.0, max(-1.0, uh)) if uh == uh else uh
+    ramp = p[P.stim_rate_limit]
+    if ramp > 0.0:  # the stimulator's ramp on the delivered command
+        if prev[PREV.has_out] > 0.0:
+            up, down, band = ramp * dt, p[P.stim_fall_limit] * dt, p[P.stim_ramp_from]
+            rk = _ramp(uk, prev[PREV.u_out], up, down, band)
+            rh = _ramp(uh, prev[PREV.u_out + 1], up, down, band)
+            # what the ramp held back counts as undelivered in the augmented error
+            appk = min(1.0, max(-1.0, appk + rk - uk))
+            apph = min(1.0, max(-1.0, apph + rh - uh))
+            uk, uh = rk, rh
+        prev[PREV.has_out], prev[PREV.u_out], prev[PREV.u_out + 1] = 1.0, uk, uh
     kf, kg = dt * eta_f, dt * eta_g
     if antiwindup == 2.0:
         wk_, wh_ = prev[PREV.s_windup], prev[PREV.s_windup + 1]
@@ -246,7 +258,7 @@ def _source_tag(*functions) -> str:
 def kernel():
     """The compiled AFSMC step (a numba dispatcher), built on the first call; None when
     disabled."""
-    global _KERNEL, _STEP, _REASON, box, _afsmc, _pid
+    global _KERNEL, _STEP, _REASON, box, _ramp, _afsmc, _pid
     if _REASON == "not tried":
         if not jit_enabled():
             _REASON = "FES_MUJOCO_JIT=0"
@@ -256,11 +268,13 @@ def kernel():
             except ImportError:  # a broken install: the reference step runs
                 _REASON = "numba not installed"
             else:
+                from .afsmc import ramp
                 from .allocation import box_allocation
 
                 jit = numba.njit(cache=True, fastmath=False)
                 box = jit(box_allocation)
-                _afsmc_step.__qualname__ = "_afsmc_step_" + _source_tag(box_allocation)
+                _ramp = jit(ramp)
+                _afsmc_step.__qualname__ = "_afsmc_step_" + _source_tag(box_allocation, ramp)
                 _KERNEL = _afsmc = jit(_afsmc_step)
                 _pid = jit(pid_step)
                 _REASON = f"numba {numba.__version__}"
@@ -274,7 +288,11 @@ def compiled_controller_step():
         import numba
 
         step = types.FunctionType(controller_step.__code__, globals(), "controller_step")
-        step.__qualname__ = "controller_step_" + _source_tag(_afsmc_step, pid_step)
+        from .afsmc import ramp
+        from .allocation import box_allocation
+
+        step.__qualname__ = "controller_step_" + _source_tag(_afsmc_step, pid_step,
+                                                             box_allocation, ramp)
         _STEP = numba.njit(cache=True, fastmath=False)(step)
     return _STEP
 
@@ -286,4 +304,5 @@ def reason() -> str:
 
 
 box = None  # allocation.box_allocation compiled, once kernel() has built it
+_ramp = None  # afsmc.ramp compiled, likewise
 _afsmc = _pid = None  # the AFSMC and PID steps compiled, once kernel() has built them

@@ -99,6 +99,18 @@ class AfsmcConfig:
     filter, with one), so the activation lag of the gait's own variation is compensated and a
     rule switch or a contact event's jump is passed through unamplified; None = no limit (the
     default)."""
+    stim_rate_limit: float | None = None
+    """The stimulator's ramp, 1/s: the part of the delivered command (after the lead) beyond
+    ``stim_ramp_from`` grows by at most stim_rate_limit x control_dt per step (and shrinks by
+    at most ``stim_fall_limit`` x control_dt), so a stimulation that rises past half scale to
+    full and falls back takes at least (0.49 / rise + 0.49 / fall) s (a full-scale spike,
+    SPEC 9: none shorter than 20 ms); below the band, changes are delivered as they come.
+    What the ramp holds back counts as undelivered in the augmented error's anti-windup.
+    None = no ramp (the default)."""
+    stim_fall_limit: float | None = None
+    """The ramp's rate on a falling command, 1/s; None: stim_rate_limit's."""
+    stim_ramp_from: float = 0.0
+    """The level of |u| (0-1) above which the ramp acts; 0 = the whole command."""
     corrective_layer: bool = False
     """Scale the corrective control u_c (eq 23) by min(1, ||s|| / boundary_layer), so that it
     vanishes with s inside the boundary layer as the switching term does (eq 23 as written is
@@ -126,8 +138,11 @@ class AfsmcConfig:
         for name in ("ebar_f", "ebar_g", "lam", "k0", "k1", "lead_s", "lead_filter_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.lead_rate_limit is not None and not self.lead_rate_limit > 0:
-            raise ValueError("lead_rate_limit must be positive or None")
+        for name in ("lead_rate_limit", "stim_rate_limit", "stim_fall_limit"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive or None")
+        if not 0.0 <= self.stim_ramp_from < 1.0:
+            raise ValueError(f"stim_ramp_from must be in [0, 1), got {self.stim_ramp_from}")
         if self.boundary_layer is not None and not self.boundary_layer > 0:
             raise ValueError("boundary_layer must be positive or None")
         if self.allocation not in ALLOCATIONS:
@@ -147,6 +162,26 @@ def regularised_inverse(g_hat: np.ndarray, eps0: float) -> tuple[np.ndarray, np.
     det = eps0 * eps0 + eps0 * float(np.sum(g_hat * g_hat)) + float(dg) ** 2
     inv = np.array([[a[1, 1], -a[0, 1]], [-a[1, 0], a[0, 0]]]) / det
     return g_hat.T @ inv, eps0 * inv
+
+
+def ramp(u: float, previous: float, up: float, down: float, band: float) -> float:
+    """The delivered command after a ramp on the part of |u| beyond ``band``: that part
+    grows by at most ``up`` and shrinks by at most ``down`` per control step (``previous``:
+    the last delivered command; a change of sign goes through the band); below the band,
+    as asked. A NaN stays NaN."""
+    if u != u:
+        return u
+    excess = max(abs(u) - band, 0.0)
+    last = max(abs(previous) - band, 0.0)
+    if last > 0.0 and (u > 0.0) != (previous > 0.0):  # the other sign: shrink first
+        left = last - down
+        if left > 0.0:
+            return math.copysign(band + left, previous)
+        return min(band, max(-band, u))
+    e = min(last + up, max(last - down, excess))
+    if e > 0.0:
+        return math.copysign(band + e, u if excess > 0.0 else previous)
+    return min(band, max(-band, u))
 
 
 def load_memberships(load: float, centres, width: float) -> list[float]:
@@ -211,6 +246,8 @@ class Afsmc:
         self._u_prev = None
         self._lead_d = np.zeros(m)
         """The lead's filtered derivative of the achievable command, 1/s."""
+        self._u_out = None
+        """The last delivered command (the ramp's), or None before the first step."""
         self._s_windup = np.zeros(m)
         """s_w of the augmented-error anti-windup, rad/s."""
         self._setup_kernel()
@@ -240,6 +277,10 @@ class Afsmc:
             "load_width": c.load_width, "n_load": float(c.n_load),
             "lead_filter_s": c.lead_filter_s,
             "lead_rate_limit": -1.0 if c.lead_rate_limit is None else c.lead_rate_limit,
+            "stim_rate_limit": -1.0 if c.stim_rate_limit is None else c.stim_rate_limit,
+            "stim_ramp_from": c.stim_ramp_from,
+            "stim_fall_limit": -1.0 if c.stim_rate_limit is None else (
+                c.stim_rate_limit if c.stim_fall_limit is None else c.stim_fall_limit),
             "corrective_layer": 1.0 if c.corrective_layer else 0.0,
             "load_centres": c.load_centres or (0.0,)})
         self._prev = np.zeros(AFSMC_PREV.width)
@@ -330,7 +371,7 @@ class Afsmc:
         elif c.allocation == "box" and np.any(np.abs(u_raw) > 1.0):
             u_alloc = np.array(box_allocation(*g_hat.ravel().tolist(), *u_raw.tolist(), c.eps0))
         u = np.clip(u_alloc, -1.0, 1.0)  # (a NaN stays NaN: the loop has to see it)
-        applied = u
+        applied = delivered = u
         if c.lead_s > 0.0:  # lead on the achievable command
             prev = u if self._u_prev is None else np.asarray(self._u_prev)
             self._u_prev = tuple(u)
@@ -342,17 +383,28 @@ class Afsmc:
                     rate = self._lead_d
                 if c.lead_rate_limit is not None:
                     rate = np.clip(rate, -c.lead_rate_limit, c.lead_rate_limit)
-                u = np.clip(u + c.lead_s * rate, -1.0, 1.0)
+                term = c.lead_s * rate
             else:
-                u = np.clip(u + c.lead_s * (u - prev) / c.control_dt, -1.0, 1.0)
+                term = c.lead_s * (u - prev) / c.control_dt
+            u = np.clip(u + term, -1.0, 1.0)
+        if c.stim_rate_limit is not None:  # the stimulator's ramp on the delivered command
+            if self._u_out is not None:
+                fall = c.stim_rate_limit if c.stim_fall_limit is None else c.stim_fall_limit
+                ramped = np.array([ramp(a, o, c.stim_rate_limit * c.control_dt,
+                                        fall * c.control_dt, c.stim_ramp_from)
+                                   for a, o in zip(u.tolist(), self._u_out.tolist(), strict=True)])
+                # what the ramp held back counts as undelivered in the augmented error
+                delivered = np.clip(applied + ramped - u, -1.0, 1.0)
+                u = ramped
+            self._u_out = u
         # adaptation (eqs 20-21), explicit Euler at the control rate
         if c.antiwindup == "augmented":
             e_a = s_fb - self._s_windup
             st.theta_f -= c.control_dt * c.eta_f * np.outer(e_a, psi)
-            st.theta_g -= c.control_dt * c.eta_g * (e_a[:, None, None] * applied[None, :, None]
-                                                    * psi[None, None, :])
+            st.theta_g -= c.control_dt * c.eta_g * (
+                e_a[:, None, None] * delivered[None, :, None] * psi[None, None, :])
             self._s_windup += c.control_dt * (-c.lam * self._s_windup
-                                              + g_hat @ (u_raw - applied))
+                                              + g_hat @ (u_raw - delivered))
         elif not (c.antiwindup == "freeze" and np.any(applied != u_raw)):
             st.theta_f -= c.control_dt * c.eta_f * np.outer(s_fb, psi)
             st.theta_g -= c.control_dt * c.eta_g * (s_fb[:, None, None] * u_eq[None, :, None]

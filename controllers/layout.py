@@ -86,15 +86,19 @@ AFSMC_P = Layout("afsmc_p", (
     ("ebar_g", 1), ("phi", 1), ("lead_s", 1), ("control_dt", 1), ("eta_f", 1), ("eta_g", 1),
     ("s_threshold", 1), ("antiwindup", 1), ("allocation", 1), ("project", 1),
     ("load_scale", 1), ("load_width", 1), ("n_load", 1), ("lead_filter_s", 1),
-    ("lead_rate_limit", 1), ("corrective_layer", 1), ("load_centres", None)))
+    ("lead_rate_limit", 1), ("corrective_layer", 1), ("stim_rate_limit", 1),
+    ("stim_ramp_from", 1), ("stim_fall_limit", 1),
+    ("load_centres", None)))
 """AFSMC's parameters (AfsmcConfig): phi <= 0 means sgn; antiwindup and allocation are
 indices in afsmc.ANTIWINDUP and afsmc.ALLOCATIONS; project 1/0; load scale 1/N, width and
 centres in body weights, n_load memberships (1: no load input); the lead's filter, s (0: the
-raw difference); the lead's rate limit, 1/s (<= 0: none); corrective_layer 1/0."""
+raw difference); the lead's rate limit, 1/s (<= 0: none); corrective_layer 1/0; the
+delivered command's ramp, 1/s (<= 0: none), and the level of |u| above which it acts."""
 AFSMC_PREV = Layout("afsmc_prev", (("has_prev", 1), ("u_prev", 2), ("s_windup", 2),
-                                   ("lead_d", 2)))
+                                   ("lead_d", 2), ("has_out", 1), ("u_out", 2)))
 """AFSMC's state between steps besides theta: the last achievable command (the lead's), s_w
-of the augmented-error anti-windup, rad/s, and the lead's filtered derivative, 1/s."""
+of the augmented-error anti-windup, rad/s, the lead's filtered derivative, 1/s, and the last
+delivered command (the ramp's; has_out 0 before the first step)."""
 AFSMC_OUT = Layout("afsmc_out", (("u", 2), ("s", 2), ("u_eq", 2), ("u_c", 2), ("f_hat", 2),
                                  ("g_hat", 4)))
 """What an AFSMC step leaves: u, s, u_eq, u_c (knee, hip), F_hat, G_hat (row-major)."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fes_mujoco.patient.muscles import split_stimulation
-from fes_mujoco_controllers.afsmc import Afsmc, AfsmcConfig, regularised_inverse
+from fes_mujoco_controllers.afsmc import Afsmc, AfsmcConfig, ramp, regularised_inverse
 from fes_mujoco_controllers.fuzzy import FuzzyBasis, FuzzyPartition
 
 PART = FuzzyPartition.uniform([0.0, -8.0, -0.4, -4.0], [1.3, 8.0, 0.5, 4.0], n=3)
@@ -120,7 +120,10 @@ _TUNED = {"boundary_layer": 2.0, "lead_s": 0.05, "g_prior": ((400.0, 200.0), (15
     {**_TUNED, "allocation": "reallocate", "antiwindup": "augmented"},
     {**_TUNED, "allocation": "box"}, {**_TUNED, "allocation": "box", "antiwindup": "augmented"},
     {**_TUNED, "allocation": "box", "antiwindup": "augmented", "lead_filter_s": 0.01,
-     "corrective_layer": True}])
+     "corrective_layer": True},
+    {**_TUNED, "allocation": "box", "antiwindup": "augmented", "stim_rate_limit": 30.0,
+     "stim_fall_limit": 120.0, "stim_ramp_from": 0.5},
+    {**_TUNED, "antiwindup": "freeze", "stim_rate_limit": 45.0}])
 def test_compiled_step_equals_reference_step(options):
     """The compiled step equals the law as written, on random states that saturate the
     command often."""
@@ -282,3 +285,76 @@ def test_lead_rate_limit_bounds_what_the_lead_adds():
                 out.append(np.abs(u - achievable))
         assert np.max(added) <= 0.05 * 4.0 + 1e-12
         assert np.max(added_free) > 0.5  # random states: the raw lead saturates
+
+
+def _ramped(targets, up, down, band):
+    out, last = [], None
+    for u in targets:
+        last = u if last is None else ramp(u, last, up, down, band)
+        out.append(last)
+    return np.array(out)
+
+
+def test_ramp_rates_and_band():
+    """Issue 24: beyond the band the delivered command moves at most ``up`` per step growing
+    and ``down`` shrinking, a change of sign goes through the band; inside the band it is
+    delivered as asked."""
+    up, down, band = 0.03, 0.12, 0.5
+    rng = np.random.default_rng(3)
+    targets = rng.choice([-1.0, -0.7, -0.2, 0.0, 0.3, 0.5, 0.8, 1.0], size=4000)
+    out = _ramped(targets, up, down, band)
+    excess = np.maximum(np.abs(out) - band, 0.0) * np.sign(out)
+    grow = np.abs(excess[1:]) - np.abs(excess[:-1])
+    assert grow.max() <= up + 1e-12 and -grow.max() < down and grow.min() >= -down - 1e-12
+    flips = np.sign(excess[1:]) * np.sign(excess[:-1]) < 0
+    assert not flips.any()  # beyond the band on one side, then the other: never in one step
+    inside = (np.abs(targets) <= band) & (np.abs(np.r_[0.0, out[:-1]]) <= band)
+    np.testing.assert_array_equal(out[inside], targets[inside])
+    assert ramp(float("nan"), 0.3, up, down, band) != ramp(float("nan"), 0.3, up, down, band)
+    assert np.all(np.abs(out) <= 1.0)
+
+
+def test_the_tuned_ramp_delivers_no_full_scale_spike():
+    """Issue 24: with afsmc's ramp (sim.nominal.STIM_RAMP) no stimulation can rise above half
+    scale, reach full scale and fall back below half within SPEC 13's 20 ms, whatever the law
+    asks: the worst case (full scale asked from half scale, for each number of steps, then
+    released) and random commands; the same commands unramped are spikes."""
+    from fes_mujoco.evaluation.emg import spike_events
+    from fes_mujoco.patient.muscles import split_stimulations
+    from fes_mujoco.sim.nominal import STIM_RAMP
+
+    dt = 0.001
+    up, down = STIM_RAMP["stim_rate_limit"] * dt, STIM_RAMP["stim_fall_limit"] * dt
+    band = STIM_RAMP["stim_ramp_from"]
+    rng = np.random.default_rng(0)
+    cases = [np.r_[np.full(5, start), np.full(k, 1.0), np.full(30, end)]
+             for start in (0.0, 0.4, 0.5) for k in range(1, 40) for end in (-1.0, 0.0, 0.49)]
+    cases += [rng.choice([-1.0, 0.0, 0.5, 1.0], size=300) for _ in range(50)]
+    raw = 0
+    for targets in cases:
+        t = dt * np.arange(len(targets))
+        both = np.column_stack([targets, -targets])
+        raw += len(spike_events(t, split_stimulations(both)))
+        out = np.column_stack([_ramped(targets, up, down, band),
+                               _ramped(-targets, up, down, band)])
+        assert spike_events(t, split_stimulations(out)) == []
+    assert raw > 100
+
+
+def test_the_ramp_on_the_compiled_and_reference_steps_removes_the_lead_s_spikes():
+    """Issue 24: random states (the lead saturates the command back and forth) make spikes
+    without the ramp and none with it, on both steps, which agree."""
+    from fes_mujoco.evaluation.emg import spike_events
+    from fes_mujoco.patient.muscles import split_stimulations
+    from fes_mujoco.sim.nominal import STIM_RAMP
+
+    rng = np.random.default_rng(7)
+    xs, refs = rng.normal(0, 0.3, (600, 4)), rng.normal(0, 0.3, (600, 3, 2))
+    t = 0.001 * np.arange(600)
+    for use_jit in (False, True):
+        counts = []
+        for options in ({}, STIM_RAMP):
+            ctrl = Afsmc(PART, AfsmcConfig(**_TUNED, **options), use_jit=use_jit)
+            u = np.array([ctrl.step(t[i], xs[i], refs[i]) for i in range(600)])
+            counts.append(len(spike_events(t, split_stimulations(u))))
+        assert counts[0] > 10 and counts[1] == 0, counts

@@ -212,9 +212,12 @@ def test_optimal_rows_are_refused_on_the_biped():
 
 
 ISSUE_24_FIELDS = ("emg_jaccard_", "emg_outside_pct_", "stim_spikes_per_stride", "reach_out_pct_")
-ISSUE_24_OPTIONS = {"corrective_layer": False, "lead_filter_s": 0.0, "lead_rate_limit": None}
+ISSUE_24_OPTIONS = {"corrective_layer": False, "lead_filter_s": 0.0, "lead_rate_limit": None,
+                    "stim_rate_limit": None}
 """The metrics and AFSMC options issue 24 added to every result after the golden file was
-made."""
+made, off (the stimulator's ramp is afsmc's default since; the golden runs turn it off)."""
+RAMP_OFF = (("stim_rate_limit", None),)
+"""afsmc without issue 24's stimulator's ramp: the law the golden file was made with."""
 
 
 def test_one_leg_results_are_what_they_were_before_the_biped_runner():
@@ -227,12 +230,12 @@ def test_one_leg_results_are_what_they_were_before_the_biped_runner():
     if (doc["machine"], doc["mujoco"], doc["numpy"]) != (
             platform.machine(), mujoco.__version__, np.__version__):
         pytest.skip("the results were made on another platform or library versions")
-    kw = {"contact_afsmc": dict(plant="contact", controller="afsmc"),
+    kw = {"contact_afsmc": dict(plant="contact", controller="afsmc", overrides=RAMP_OFF),
           "contact_afo_pid": dict(plant="contact", controller="pid",
                                   ankle=AnkleConfig(mode="afo")),
           "contact_ideal_torque": dict(plant="contact", controller="ideal_torque"),
           "replayed_grf_afsmc": dict(plant="replayed_grf", controller="afsmc",
-                                     scenario="disturbance")}
+                                     scenario="disturbance", overrides=RAMP_OFF)}
     for name, before in doc["runs"].items():
         r = execute(RunSpec(strides=2, **kw[name])).result
         now = json.loads(json.dumps(json_safe({"metrics": r["metrics"], "config": r["config"],
@@ -250,6 +253,11 @@ def test_one_leg_results_are_what_they_were_before_the_biped_runner():
             del now["metrics"][k]
         for k, off in ISSUE_24_OPTIONS.items():  # AfsmcConfig's options issue 24 added, off
             assert now["config"]["controller"].pop(k, off) == off
+        for k in ("stim_fall_limit", "stim_ramp_from"):  # the ramp's shape, the ramp off
+            now["config"]["controller"].pop(k, None)
+        if name.endswith("afsmc"):  # the override is in the configuration
+            assert now["config"]["run"]["overrides"] == [["stim_rate_limit", None]]
+            now["config"]["run"]["overrides"] = before["config"]["run"]["overrides"]
         assert now == before, name
         assert r["recorded_inputs"] == (["grf_x", "grf_z", "cop"] if name.startswith("replayed")
                                         else ["grf_z"] if name == "contact_afo_pid"

@@ -51,8 +51,12 @@ MEMBERSHIPS = 3  # Gaussian memberships per state input
 PARTITION_MARGIN = 0.2  # of the reference's range, on each side
 # Departures from the paper's values (why: docs/decisions.md); the boundary layer follows
 # from the gains by Slotine's balance condition (see boundary_layer)
+# the stimulator's ramp above half scale (issue 24): rise 30/s (half to full scale in
+# 16.7 ms), fall 120/s (4.2 ms), so a full-scale excursion from half scale and back lasts at
+# least 21 control steps of 1 ms: none is SPEC 13's spike (docs/decisions.md)
+STIM_RAMP = dict(stim_rate_limit=30.0, stim_fall_limit=120.0, stim_ramp_from=0.5)
 AFSMC_TUNED = dict(eta_f=3e5, eta_g=1e3, lead_s=0.05, allocation="box",
-                   antiwindup="augmented")
+                   antiwindup="augmented", **STIM_RAMP)
 
 # stance-aware afsmc (plants with a foot on a floor): the regularisation as a fraction of the
 # input-gain prior's largest singular value, and the load memberships' width as a fraction of
