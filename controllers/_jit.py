@@ -163,16 +163,19 @@ def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out, load):  # pragma:
         uk, uh = uk + tk, uh + th
         uk = min(1.0, max(-1.0, uk)) if uk == uk else uk
         uh = min(1.0, max(-1.0, uh)) if uh == uh else uh
-    ramp = p[P.stim_rate_limit]
-    if ramp > 0.0:  # the stimulator's ramp on the delivered command
+    rate, hold = p[P.stim_rate_limit], p[P.stim_hold_steps]
+    if rate > 0.0 or hold > 0.0:  # the stimulator
         if prev[PREV.has_out] > 0.0:
-            up, down, band = ramp * dt, p[P.stim_fall_limit] * dt, p[P.stim_ramp_from]
-            rk = _ramp(uk, prev[PREV.u_out], up, down, band)
-            rh = _ramp(uh, prev[PREV.u_out + 1], up, down, band)
-            # what the ramp held back counts as undelivered in the augmented error
-            appk = min(1.0, max(-1.0, appk + rk - uk))
-            apph = min(1.0, max(-1.0, apph + rh - uh))
-            uk, uh = rk, rh
+            up, band = (rate * dt if rate > 0.0 else math.inf), p[P.stim_ramp_from]
+            dk, prev[PREV.since], prev[PREV.full] = _stimulator(
+                uk, prev[PREV.u_out], prev[PREV.since], prev[PREV.full], up, band, hold)
+            dh, prev[PREV.since + 1], prev[PREV.full + 1] = _stimulator(
+                uh, prev[PREV.u_out + 1], prev[PREV.since + 1], prev[PREV.full + 1], up,
+                band, hold)
+            # what the stimulator changed counts as undelivered in the augmented error
+            appk = min(1.0, max(-1.0, appk + dk - uk))
+            apph = min(1.0, max(-1.0, apph + dh - uh))
+            uk, uh = dk, dh
         prev[PREV.has_out], prev[PREV.u_out], prev[PREV.u_out + 1] = 1.0, uk, uh
     kf, kg = dt * eta_f, dt * eta_g
     if antiwindup == 2.0:
@@ -258,7 +261,7 @@ def _source_tag(*functions) -> str:
 def kernel():
     """The compiled AFSMC step (a numba dispatcher), built on the first call; None when
     disabled."""
-    global _KERNEL, _STEP, _REASON, box, _ramp, _afsmc, _pid
+    global _KERNEL, _STEP, _REASON, box, _stimulator, _afsmc, _pid
     if _REASON == "not tried":
         if not jit_enabled():
             _REASON = "FES_MUJOCO_JIT=0"
@@ -268,13 +271,14 @@ def kernel():
             except ImportError:  # a broken install: the reference step runs
                 _REASON = "numba not installed"
             else:
-                from .afsmc import ramp
+                from .afsmc import stimulator_output
                 from .allocation import box_allocation
 
                 jit = numba.njit(cache=True, fastmath=False)
                 box = jit(box_allocation)
-                _ramp = jit(ramp)
-                _afsmc_step.__qualname__ = "_afsmc_step_" + _source_tag(box_allocation, ramp)
+                _stimulator = jit(stimulator_output)
+                _afsmc_step.__qualname__ = "_afsmc_step_" + _source_tag(box_allocation,
+                                                                        stimulator_output)
                 _KERNEL = _afsmc = jit(_afsmc_step)
                 _pid = jit(pid_step)
                 _REASON = f"numba {numba.__version__}"
@@ -288,11 +292,11 @@ def compiled_controller_step():
         import numba
 
         step = types.FunctionType(controller_step.__code__, globals(), "controller_step")
-        from .afsmc import ramp
+        from .afsmc import stimulator_output
         from .allocation import box_allocation
 
         step.__qualname__ = "controller_step_" + _source_tag(_afsmc_step, pid_step,
-                                                             box_allocation, ramp)
+                                                             box_allocation, stimulator_output)
         _STEP = numba.njit(cache=True, fastmath=False)(step)
     return _STEP
 
@@ -304,5 +308,6 @@ def reason() -> str:
 
 
 box = None  # allocation.box_allocation compiled, once kernel() has built it
-_ramp = None  # afsmc.ramp compiled, likewise
+_stimulator = None  # afsmc.stimulator_output compiled, likewise
+_stimulator = None  # afsmc.stimulator_output compiled, likewise
 _afsmc = _pid = None  # the AFSMC and PID steps compiled, once kernel() has built them

@@ -101,16 +101,15 @@ class AfsmcConfig:
     default)."""
     stim_rate_limit: float | None = None
     """The stimulator's ramp, 1/s: the part of the delivered command (after the lead) beyond
-    ``stim_ramp_from`` grows by at most stim_rate_limit x control_dt per step (and shrinks by
-    at most ``stim_fall_limit`` x control_dt), so a stimulation that rises past half scale to
-    full and falls back takes at least (0.49 / rise + 0.49 / fall) s (a full-scale spike,
-    SPEC 9: none shorter than 20 ms); below the band, changes are delivered as they come.
-    What the ramp holds back counts as undelivered in the augmented error's anti-windup.
-    None = no ramp (the default)."""
-    stim_fall_limit: float | None = None
-    """The ramp's rate on a falling command, 1/s; None: stim_rate_limit's."""
+    ``stim_ramp_from`` grows by at most stim_rate_limit x control_dt per step; falls are
+    delivered as they come; None = no ramp (the default)."""
     stim_ramp_from: float = 0.0
-    """The level of |u| (0-1) above which the ramp acts; 0 = the whole command."""
+    """The level of |u| (0-1) beyond which the ramp and the minimum burst act."""
+    stim_min_burst_s: float = 0.0
+    """A burst that reached full scale (FULL_SCALE) stays beyond ``stim_ramp_from`` until
+    this long after it rose past it, s, so no full-scale pulse is shorter (SPEC 9's spike:
+    20 ms); 0 = none (the default). What the ramp and the burst change counts as
+    undelivered in the augmented error's anti-windup."""
     corrective_layer: bool = False
     """Scale the corrective control u_c (eq 23) by min(1, ||s|| / boundary_layer), so that it
     vanishes with s inside the boundary layer as the switching term does (eq 23 as written is
@@ -135,10 +134,11 @@ class AfsmcConfig:
         for name in ("eta_f", "eta_g", "eps0", "delta0", "control_dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("ebar_f", "ebar_g", "lam", "k0", "k1", "lead_s", "lead_filter_s"):
+        for name in ("ebar_f", "ebar_g", "lam", "k0", "k1", "lead_s", "lead_filter_s",
+                     "stim_min_burst_s"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("lead_rate_limit", "stim_rate_limit", "stim_fall_limit"):
+        for name in ("lead_rate_limit", "stim_rate_limit"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive or None")
         if not 0.0 <= self.stim_ramp_from < 1.0:
@@ -153,6 +153,11 @@ class AfsmcConfig:
             raise ValueError("a load input needs load_width > 0 and load_scale > 0")
 
 
+def _hold_steps(c: AfsmcConfig) -> float:
+    """The minimum burst in control steps (rounded up: never shorter than asked)."""
+    return float(math.ceil(c.stim_min_burst_s / c.control_dt - 1e-9))
+
+
 def regularised_inverse(g_hat: np.ndarray, eps0: float) -> tuple[np.ndarray, np.ndarray]:
     """(G^T (eps0 I + G G^T)^-1, eps0 (eps0 I + G G^T)^-1) (eqs 9 and 24) for the 2x2 G, the
     inverse as adjugate over a determinant written eps0² + eps0 |G|² + det(G)², which cannot
@@ -164,24 +169,40 @@ def regularised_inverse(g_hat: np.ndarray, eps0: float) -> tuple[np.ndarray, np.
     return g_hat.T @ inv, eps0 * inv
 
 
-def ramp(u: float, previous: float, up: float, down: float, band: float) -> float:
-    """The delivered command after a ramp on the part of |u| beyond ``band``: that part
-    grows by at most ``up`` and shrinks by at most ``down`` per control step (``previous``:
-    the last delivered command; a change of sign goes through the band); below the band,
-    as asked. A NaN stays NaN."""
+FULL_SCALE = 0.99
+"""A stimulation at or above this is at full scale (SPEC 9's spike reaches it)."""
+HOLD_MARGIN = 1e-6
+"""A held burst sits this share above its band, so that it has not fallen back to it."""
+
+
+def stimulator_output(u: float, previous: float, since: float, full: float, up: float,
+                      band: float, hold: float) -> tuple[float, float, float]:
+    """(delivered command, since, full) of one joint after the stimulator: beyond ``band``
+    the command grows by at most ``up`` a step (falls as asked), and a burst beyond the band
+    that reached FULL_SCALE stays beyond it until ``hold`` steps after it began. ``previous``
+    is the last delivered command, ``since`` the steps it has been beyond the band on its
+    side, ``full`` 1.0 if that burst reached full scale. A NaN passes."""
     if u != u:
-        return u
-    excess = max(abs(u) - band, 0.0)
-    last = max(abs(previous) - band, 0.0)
-    if last > 0.0 and (u > 0.0) != (previous > 0.0):  # the other sign: shrink first
-        left = last - down
-        if left > 0.0:
-            return math.copysign(band + left, previous)
-        return min(band, max(-band, u))
-    e = min(last + up, max(last - down, excess))
-    if e > 0.0:
-        return math.copysign(band + e, u if excess > 0.0 else previous)
-    return min(band, max(-band, u))
+        return u, since, full
+    side = 0.0
+    if abs(previous) > band:
+        side = 1.0 if previous > 0.0 else -1.0
+    same = side != 0.0 and (u > 0.0) == (side > 0.0)
+    excess = min(max(abs(u) - band, 0.0), (abs(previous) - band if same else 0.0) + up)
+    d = math.copysign(band + excess, u) if excess > 0.0 else min(band, max(-band, u))
+    if side != 0.0 and full > 0.0 and since < hold and not (
+            (d > 0.0) == (side > 0.0) and abs(d) > band):
+        d = side * band * (1.0 + HOLD_MARGIN)  # a full-scale burst lasts its minimum
+    if abs(d) > band:
+        if side != 0.0 and (d > 0.0) == (side > 0.0):
+            since += 1.0
+        else:
+            since, full = 1.0, 0.0
+        if abs(d) >= FULL_SCALE:
+            full = 1.0
+    else:
+        since, full = 0.0, 0.0
+    return d, since, full
 
 
 def load_memberships(load: float, centres, width: float) -> list[float]:
@@ -247,7 +268,9 @@ class Afsmc:
         self._lead_d = np.zeros(m)
         """The lead's filtered derivative of the achievable command, 1/s."""
         self._u_out = None
-        """The last delivered command (the ramp's), or None before the first step."""
+        """The last delivered command (the stimulator's), or None before the first step."""
+        self._burst = np.zeros((m, 2))
+        """Per joint, the stimulator's (steps beyond the band, reached full scale)."""
         self._s_windup = np.zeros(m)
         """s_w of the augmented-error anti-windup, rad/s."""
         self._setup_kernel()
@@ -279,8 +302,7 @@ class Afsmc:
             "lead_rate_limit": -1.0 if c.lead_rate_limit is None else c.lead_rate_limit,
             "stim_rate_limit": -1.0 if c.stim_rate_limit is None else c.stim_rate_limit,
             "stim_ramp_from": c.stim_ramp_from,
-            "stim_fall_limit": -1.0 if c.stim_rate_limit is None else (
-                c.stim_rate_limit if c.stim_fall_limit is None else c.stim_fall_limit),
+            "stim_hold_steps": _hold_steps(c),
             "corrective_layer": 1.0 if c.corrective_layer else 0.0,
             "load_centres": c.load_centres or (0.0,)})
         self._prev = np.zeros(AFSMC_PREV.width)
@@ -387,15 +409,20 @@ class Afsmc:
             else:
                 term = c.lead_s * (u - prev) / c.control_dt
             u = np.clip(u + term, -1.0, 1.0)
-        if c.stim_rate_limit is not None:  # the stimulator's ramp on the delivered command
+        if c.stim_rate_limit is not None or c.stim_min_burst_s > 0.0:  # the stimulator
             if self._u_out is not None:
-                fall = c.stim_rate_limit if c.stim_fall_limit is None else c.stim_fall_limit
-                ramped = np.array([ramp(a, o, c.stim_rate_limit * c.control_dt,
-                                        fall * c.control_dt, c.stim_ramp_from)
-                                   for a, o in zip(u.tolist(), self._u_out.tolist(), strict=True)])
-                # what the ramp held back counts as undelivered in the augmented error
-                delivered = np.clip(applied + ramped - u, -1.0, 1.0)
-                u = ramped
+                up = math.inf if c.stim_rate_limit is None else c.stim_rate_limit * c.control_dt
+                out = []
+                for j in range(self.m):
+                    d, since, full = stimulator_output(
+                        float(u[j]), float(self._u_out[j]), *self._burst[j].tolist(), up,
+                        c.stim_ramp_from, _hold_steps(c))
+                    out.append(d)
+                    self._burst[j] = since, full
+                out = np.array(out)
+                # what the stimulator changed counts as undelivered in the augmented error
+                delivered = np.clip(applied + out - u, -1.0, 1.0)
+                u = out
             self._u_out = u
         # adaptation (eqs 20-21), explicit Euler at the control rate
         if c.antiwindup == "augmented":

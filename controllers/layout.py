@@ -87,18 +87,21 @@ AFSMC_P = Layout("afsmc_p", (
     ("s_threshold", 1), ("antiwindup", 1), ("allocation", 1), ("project", 1),
     ("load_scale", 1), ("load_width", 1), ("n_load", 1), ("lead_filter_s", 1),
     ("lead_rate_limit", 1), ("corrective_layer", 1), ("stim_rate_limit", 1),
-    ("stim_ramp_from", 1), ("stim_fall_limit", 1),
+    ("stim_ramp_from", 1), ("stim_hold_steps", 1),
     ("load_centres", None)))
 """AFSMC's parameters (AfsmcConfig): phi <= 0 means sgn; antiwindup and allocation are
 indices in afsmc.ANTIWINDUP and afsmc.ALLOCATIONS; project 1/0; load scale 1/N, width and
 centres in body weights, n_load memberships (1: no load input); the lead's filter, s (0: the
 raw difference); the lead's rate limit, 1/s (<= 0: none); corrective_layer 1/0; the
-delivered command's ramp, 1/s (<= 0: none), and the level of |u| above which it acts."""
+stimulator's ramp, 1/s (<= 0: none; with a minimum burst, none means unlimited), the level of
+|u| beyond which it acts and the minimum full-scale burst, control steps (0: none)."""
 AFSMC_PREV = Layout("afsmc_prev", (("has_prev", 1), ("u_prev", 2), ("s_windup", 2),
-                                   ("lead_d", 2), ("has_out", 1), ("u_out", 2)))
+                                   ("lead_d", 2), ("has_out", 1), ("u_out", 2),
+                                   ("since", 2), ("full", 2)))
 """AFSMC's state between steps besides theta: the last achievable command (the lead's), s_w
 of the augmented-error anti-windup, rad/s, the lead's filtered derivative, 1/s, and the last
-delivered command (the ramp's; has_out 0 before the first step)."""
+delivered command (the stimulator's; has_out 0 before the first step) and, per joint, the
+steps its burst has been beyond the band and whether it reached full scale (1/0)."""
 AFSMC_OUT = Layout("afsmc_out", (("u", 2), ("s", 2), ("u_eq", 2), ("u_c", 2), ("f_hat", 2),
                                  ("g_hat", 4)))
 """What an AFSMC step leaves: u, s, u_eq, u_c (knee, hip), F_hat, G_hat (row-major)."""

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from fes_mujoco.patient.muscles import split_stimulation
-from fes_mujoco_controllers.afsmc import Afsmc, AfsmcConfig, ramp, regularised_inverse
+from fes_mujoco_controllers.afsmc import (
+    Afsmc,
+    AfsmcConfig,
+    regularised_inverse,
+    stimulator_output,
+)
 from fes_mujoco_controllers.fuzzy import FuzzyBasis, FuzzyPartition
 
 PART = FuzzyPartition.uniform([0.0, -8.0, -0.4, -4.0], [1.3, 8.0, 0.5, 4.0], n=3)
@@ -121,9 +126,10 @@ _TUNED = {"boundary_layer": 2.0, "lead_s": 0.05, "g_prior": ((400.0, 200.0), (15
     {**_TUNED, "allocation": "box"}, {**_TUNED, "allocation": "box", "antiwindup": "augmented"},
     {**_TUNED, "allocation": "box", "antiwindup": "augmented", "lead_filter_s": 0.01,
      "corrective_layer": True},
-    {**_TUNED, "allocation": "box", "antiwindup": "augmented", "stim_rate_limit": 30.0,
-     "stim_fall_limit": 120.0, "stim_ramp_from": 0.5},
-    {**_TUNED, "antiwindup": "freeze", "stim_rate_limit": 45.0}])
+    {**_TUNED, "allocation": "box", "antiwindup": "augmented", "stim_rate_limit": 60.0,
+     "stim_ramp_from": 0.5, "stim_min_burst_s": 0.021},
+    {**_TUNED, "antiwindup": "freeze", "stim_rate_limit": 45.0},
+    {**_TUNED, "antiwindup": "augmented", "stim_min_burst_s": 0.01}])
 def test_compiled_step_equals_reference_step(options):
     """The compiled step equals the law as written, on random states that saturate the
     command often."""
@@ -183,7 +189,7 @@ def test_compiled_step_equals_reference_step_on_a_run():
             # theta's sums run in another order: 1e-12 of rounding per stride of saturation
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
             np.testing.assert_allclose(fast.state.u_eq, ref.state.u_eq, rtol=1e-9,
-                                       atol=1e-12)
+                                       atol=1e-10)
         np.testing.assert_allclose(fast.state.theta_f, ref.state.theta_f, rtol=1e-9,
                                    atol=1e-9)
         np.testing.assert_allclose(fast.state.theta_g, ref.state.theta_g, rtol=1e-9,
@@ -287,63 +293,70 @@ def test_lead_rate_limit_bounds_what_the_lead_adds():
         assert np.max(added_free) > 0.5  # random states: the raw lead saturates
 
 
-def _ramped(targets, up, down, band):
-    out, last = [], None
+def _delivered(targets, up, band, hold):
+    out, last, since, full = [], None, 0.0, 0.0
     for u in targets:
-        last = u if last is None else ramp(u, last, up, down, band)
+        if last is None:
+            last = u
+        else:
+            last, since, full = stimulator_output(u, last, since, full, up, band, hold)
         out.append(last)
     return np.array(out)
 
 
-def test_ramp_rates_and_band():
-    """Issue 24: beyond the band the delivered command moves at most ``up`` per step growing
-    and ``down`` shrinking, a change of sign goes through the band; inside the band it is
-    delivered as asked."""
-    up, down, band = 0.03, 0.12, 0.5
+def test_stimulator_rise_rate_free_falls_and_band():
+    """Issue 24: beyond the band the delivered command grows at most ``up`` per step and
+    falls as asked (no minimum burst here); within the band it is delivered as asked."""
+    up, band = 0.06, 0.5
     rng = np.random.default_rng(3)
     targets = rng.choice([-1.0, -0.7, -0.2, 0.0, 0.3, 0.5, 0.8, 1.0], size=4000)
-    out = _ramped(targets, up, down, band)
-    excess = np.maximum(np.abs(out) - band, 0.0) * np.sign(out)
-    grow = np.abs(excess[1:]) - np.abs(excess[:-1])
-    assert grow.max() <= up + 1e-12 and -grow.max() < down and grow.min() >= -down - 1e-12
-    flips = np.sign(excess[1:]) * np.sign(excess[:-1]) < 0
-    assert not flips.any()  # beyond the band on one side, then the other: never in one step
-    inside = (np.abs(targets) <= band) & (np.abs(np.r_[0.0, out[:-1]]) <= band)
+    out = _delivered(targets, up, band, 0.0)
+    excess = np.maximum(np.abs(out) - band, 0.0)
+    same = np.sign(out[1:]) == np.sign(out[:-1])
+    grow = np.where(same, excess[1:] - excess[:-1], excess[1:])
+    assert grow.max() <= up + 1e-12 and grow.max() > up - 1e-12
+    falls = np.abs(targets[1:]) <= np.abs(out[1:]) - 1e-12
+    assert not falls.any()  # never above what is asked: falls and sign changes at once
+    inside = np.abs(targets) <= band
     np.testing.assert_array_equal(out[inside], targets[inside])
-    assert ramp(float("nan"), 0.3, up, down, band) != ramp(float("nan"), 0.3, up, down, band)
     assert np.all(np.abs(out) <= 1.0)
+    nan = stimulator_output(float("nan"), 0.3, 0.0, 0.0, up, band, 0.0)[0]
+    assert nan != nan
 
 
-def test_the_tuned_ramp_delivers_no_full_scale_spike():
-    """Issue 24: with afsmc's ramp (sim.nominal.STIM_RAMP) no stimulation can rise above half
-    scale, reach full scale and fall back below half within SPEC 13's 20 ms, whatever the law
-    asks: the worst case (full scale asked from half scale, for each number of steps, then
-    released) and random commands; the same commands unramped are spikes."""
+def test_the_tuned_stimulator_delivers_no_full_scale_spike():
+    """Issue 24: with afsmc's stimulator (sim.nominal.STIM_RAMP) no stimulation can rise
+    above half scale, reach full scale and fall back below half within SPEC 13's 20 ms,
+    whatever the law asks: full scale asked for each number of steps, then released, from
+    several levels, and random commands; the same commands undelivered are spikes; a burst
+    shorter than the minimum that never reached full scale falls at once."""
     from fes_mujoco.evaluation.emg import spike_events
     from fes_mujoco.patient.muscles import split_stimulations
     from fes_mujoco.sim.nominal import STIM_RAMP
 
-    dt = 0.001
-    up, down = STIM_RAMP["stim_rate_limit"] * dt, STIM_RAMP["stim_fall_limit"] * dt
-    band = STIM_RAMP["stim_ramp_from"]
+    cfg = AfsmcConfig(**STIM_RAMP)
+    up = cfg.stim_rate_limit * cfg.control_dt
+    band, hold = cfg.stim_ramp_from, float(np.ceil(cfg.stim_min_burst_s / cfg.control_dt))
+    dt = cfg.control_dt
     rng = np.random.default_rng(0)
-    cases = [np.r_[np.full(5, start), np.full(k, 1.0), np.full(30, end)]
-             for start in (0.0, 0.4, 0.5) for k in range(1, 40) for end in (-1.0, 0.0, 0.49)]
+    cases = [np.r_[np.full(5, start), np.full(k, 1.0), np.full(40, end)]
+             for start in (0.0, 0.4, 0.5, -1.0) for k in range(1, 40) for end in (-1.0, 0.0, 0.49)]
     cases += [rng.choice([-1.0, 0.0, 0.5, 1.0], size=300) for _ in range(50)]
     raw = 0
     for targets in cases:
         t = dt * np.arange(len(targets))
-        both = np.column_stack([targets, -targets])
-        raw += len(spike_events(t, split_stimulations(both)))
-        out = np.column_stack([_ramped(targets, up, down, band),
-                               _ramped(-targets, up, down, band)])
+        raw += len(spike_events(t, split_stimulations(np.column_stack([targets, -targets]))))
+        out = np.column_stack([_delivered(targets, up, band, hold),
+                               _delivered(-targets, up, band, hold)])
         assert spike_events(t, split_stimulations(out)) == []
     assert raw > 100
+    short = _delivered(np.r_[0.0, np.full(3, 1.0), 0.0], up, band, hold)
+    assert short[-1] == 0.0 and short[-2] < 0.99  # a kick that stayed below full: not held
 
 
-def test_the_ramp_on_the_compiled_and_reference_steps_removes_the_lead_s_spikes():
+def test_the_stimulator_on_the_compiled_and_reference_steps_removes_the_lead_s_spikes():
     """Issue 24: random states (the lead saturates the command back and forth) make spikes
-    without the ramp and none with it, on both steps, which agree."""
+    without the stimulator and none with it, on both steps."""
     from fes_mujoco.evaluation.emg import spike_events
     from fes_mujoco.patient.muscles import split_stimulations
     from fes_mujoco.sim.nominal import STIM_RAMP

@@ -42,8 +42,9 @@ def test_replayed_grf_runs_are_bit_identical_to_before_the_ankle():
     and the open-loop plant give the digests the code before the ankle gave."""
     doc = _golden()
     run = execute(RunSpec(plant="replayed_grf", scenario="fixed", strides=1, seed=3,
-                          noise="off", overrides=(("stim_rate_limit", None),)),
-                  compiled=False)  # afsmc without issue 24's ramp: the law of the digest
+                          noise="off", overrides=(("stim_rate_limit", None),
+                                                ("stim_min_burst_s", 0.0))),
+                  compiled=False)  # afsmc without issue 24's stimulator: the digest's law
     h = hashlib.sha256()
     for name in FIELDS:
         h.update(np.ascontiguousarray(getattr(run.trace, name), dtype=float).tobytes())

@@ -213,11 +213,11 @@ def test_optimal_rows_are_refused_on_the_biped():
 
 ISSUE_24_FIELDS = ("emg_jaccard_", "emg_outside_pct_", "stim_spikes_per_stride", "reach_out_pct_")
 ISSUE_24_OPTIONS = {"corrective_layer": False, "lead_filter_s": 0.0, "lead_rate_limit": None,
-                    "stim_rate_limit": None}
+                    "stim_rate_limit": None, "stim_min_burst_s": 0.0}
 """The metrics and AFSMC options issue 24 added to every result after the golden file was
-made, off (the stimulator's ramp is afsmc's default since; the golden runs turn it off)."""
-RAMP_OFF = (("stim_rate_limit", None),)
-"""afsmc without issue 24's stimulator's ramp: the law the golden file was made with."""
+made, off (the stimulator is afsmc's default since; the golden runs turn it off)."""
+RAMP_OFF = (("stim_rate_limit", None), ("stim_min_burst_s", 0.0))
+"""afsmc without issue 24's stimulator (ramp, minimum burst): the law of the golden file."""
 
 
 def test_one_leg_results_are_what_they_were_before_the_biped_runner():
@@ -253,10 +253,10 @@ def test_one_leg_results_are_what_they_were_before_the_biped_runner():
             del now["metrics"][k]
         for k, off in ISSUE_24_OPTIONS.items():  # AfsmcConfig's options issue 24 added, off
             assert now["config"]["controller"].pop(k, off) == off
-        for k in ("stim_fall_limit", "stim_ramp_from"):  # the ramp's shape, the ramp off
+        for k in ("stim_ramp_from",):  # where the stimulator acts, the stimulator off
             now["config"]["controller"].pop(k, None)
         if name.endswith("afsmc"):  # the override is in the configuration
-            assert now["config"]["run"]["overrides"] == [["stim_rate_limit", None]]
+            assert now["config"]["run"]["overrides"] == [list(o) for o in RAMP_OFF]
             now["config"]["run"]["overrides"] = before["config"]["run"]["overrides"]
         assert now == before, name
         assert r["recorded_inputs"] == (["grf_x", "grf_z", "cop"] if name.startswith("replayed")

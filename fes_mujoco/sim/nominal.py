@@ -51,10 +51,10 @@ MEMBERSHIPS = 3  # Gaussian memberships per state input
 PARTITION_MARGIN = 0.2  # of the reference's range, on each side
 # Departures from the paper's values (why: docs/decisions.md); the boundary layer follows
 # from the gains by Slotine's balance condition (see boundary_layer)
-# the stimulator's ramp above half scale (issue 24): rise 30/s (half to full scale in
-# 16.7 ms), fall 120/s (4.2 ms), so a full-scale excursion from half scale and back lasts at
-# least 21 control steps of 1 ms: none is SPEC 13's spike (docs/decisions.md)
-STIM_RAMP = dict(stim_rate_limit=30.0, stim_fall_limit=120.0, stim_ramp_from=0.5)
+# the stimulator (issue 24): beyond half scale the command rises at most 60/s (half to full
+# scale in 8.3 ms) and a burst that reaches full scale lasts at least 21 ms beyond half scale,
+# so none is SPEC 13's spike (shorter than 20 ms); falls are free (docs/decisions.md)
+STIM_RAMP = dict(stim_rate_limit=60.0, stim_ramp_from=0.5, stim_min_burst_s=0.021)
 AFSMC_TUNED = dict(eta_f=3e5, eta_g=1e3, lead_s=0.05, allocation="box",
                    antiwindup="augmented", **STIM_RAMP)
 

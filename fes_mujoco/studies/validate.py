@@ -79,7 +79,8 @@ ABLATIONS = (
     ("paper's law and values", "afsmc_paper", {}),
     ("with the corrective control in the boundary layer (issue 24)", "afsmc",
      {"corrective_layer": True}),
-    ("without the stimulator's ramp (issue 24)", "afsmc", {"stim_rate_limit": None}),
+    ("without the stimulator's ramp and minimum burst (issue 24)", "afsmc",
+     {"stim_rate_limit": None, "stim_min_burst_s": 0.0}),
 )
 # (label, scenario, push as a multiple of SPEC 8's magnitude or None)
 ABLATION_SCENARIOS = (("fixed", "fixed", None), ("disturbance", "disturbance", 1.0),
