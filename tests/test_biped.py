@@ -161,7 +161,7 @@ def test_compiled_and_python_biped_traces_are_identical(walked):
 
 def test_the_afo_stop_has_its_stated_stiffness():
     """Past the AFO's dorsiflexion stop the moment grows by AFO_STOP_STIFFNESS per radian (the
-    orthosis's own spring, not MuJoCo's soft limit), on top of its 2 N·m/deg about neutral."""
+    orthosis's own spring, not MuJoCo's soft limit), on top of its own stiffness about neutral."""
     plant = make_plant("biped")
     m, d = plant.model, plant.data
     ankle = plant.options.ankle

@@ -17,12 +17,13 @@ import pytest
 from fes_mujoco.evaluation.contact_metrics import grf_comparison
 from fes_mujoco.evaluation.results import json_safe, tracking_metrics
 from fes_mujoco.gait.template import load_template
+from fes_mujoco.patient.biped import BIPED_AFO_STIFFNESS
 from fes_mujoco.patient.model import AnkleConfig
 from fes_mujoco.sim.closed_loop import run_closed_loop
 from fes_mujoco.sim.controller_registry import controller_spec
 from fes_mujoco.sim.ideal import LegSchedules
 from fes_mujoco.sim.nominal import nominal_model, stance_gain_prior, stance_load
-from fes_mujoco.sim.plants import BipedOptions, BipedPlant
+from fes_mujoco.sim.plants import BipedOptions, BipedPlant, ContactPlant
 from fes_mujoco.sim.scenarios import (
     body_share,
     make_leg_scenarios,
@@ -192,6 +193,29 @@ def test_a_users_one_leg_controller_is_built_per_leg(tmp_path):
     lead = run.plant.left_phase * run.plant.template.stride_time
     assert left.reference(0.0)[0] == pytest.approx(right.reference(lead)[0], abs=1e-3)
     assert run.result["recorded_inputs"] == []
+
+
+def test_the_bipeds_afo_holds_the_foot_through_loading(walked):
+    """The biped's AFO (``biped.BIPED_AFO_STIFFNESS``, 4.7 N·m/deg: the calf-weakness range's
+    middle) keeps each foot off its plantarflexion stop in stance and each leg's vertical GRF
+    peak within SPEC 13's 20 % of its recording over the second stride. With the one-leg
+    plants' 2 N·m/deg the foot slapped from heel contact past that stop (-12.4 deg) and the
+    heel strike peaked at 1.86 BW against the recorded 1.10 (docs/decisions.md, "The biped's
+    GRF: where the excess came from"); the one-leg AFO keeps its 2 N·m/deg."""
+    assert BIPED_AFO_STIFFNESS == pytest.approx(4.7 * 180.0 / math.pi)
+    ankle = walked.plant.options.ankle
+    assert ankle.mode == "afo" and ankle.afo_stiffness == BIPED_AFO_STIFFNESS
+    assert ContactPlant.ankle_config("afo").afo_stiffness == pytest.approx(2.0 * 180 / math.pi)
+    m, plant = walked.result["metrics"], walked.plant
+    stride = plant.template.stride_time
+    for leg in walked.trace.legs:
+        after = leg.t - leg.t[0] >= stride
+        stance = after & (leg.grf[:, 1] > 0.02 * plant.mass_kg * 9.81)
+        assert stance.any()
+        lowest = float((leg.ankle[stance] - plant.subject.orthosis_angle_rad).min())
+        assert lowest > ankle.afo_range[0], (leg.leg, math.degrees(lowest))
+        side = leg.leg
+        assert m[f"grf_peak_z_bw_{side}"] <= 1.2 * m[f"grf_recorded_peak_z_bw_{side}"], side
 
 
 def test_the_driven_ankle_marks_its_results_as_fed():
@@ -450,12 +474,16 @@ def test_the_runners_biped_runs_are_the_same_compiled_and_in_python(controller):
 
 
 def test_a_run_the_fall_arrest_catches_has_lost_the_leg():
-    """The paper's law on the biped lets the body down onto the fall arrest: the run stops
-    there, and the result (and every target's lost-leg rule) counts the leg as lost."""
+    """The paper's law on a biped with the one-leg plants' softer AFO (2 N·m/deg) lets the
+    body down onto the fall arrest: the run stops there, and the result (and every target's
+    lost-leg rule) counts the leg as lost. (On the biped's own AFO, BIPED_AFO_STIFFNESS, the
+    paper's law walks.)"""
     from fes_mujoco.evaluation.targets import run_lost
 
+    soft = dataclasses.replace(BipedPlant.default_ankle,
+                               afo_stiffness=AnkleConfig().afo_stiffness)
     run = execute(RunSpec(controller="afsmc_paper", plant="biped", strides=2,
-                          convergence=False))
+                          convergence=False, ankle=soft))
     r = run.result
     assert r["stop"]["signal"] == "fall arrest caught the pelvis" and not r["completed"]
     assert r["metrics"]["lost_leg"] and r["metrics"]["lost_leg_s"] <= r["stop"]["t"]

@@ -49,14 +49,24 @@ WINTER_TRUNK_LENGTH = 0.288  # of height: greater trochanter (0.530 H) to glenoh
 WINTER_HAT_COM = 0.626  # of the trunk length, above the greater trochanter (Winter 2009, HAT)
 WINTER_HAT_GYRATION = 0.496  # of the trunk length, about the HAT's COM (Winter 2009)
 AFO_STOP_STIFFNESS = 10.0 * 180.0 / math.pi  # N·m/rad, the AFO stops' spring (10 N·m/deg)
+BIPED_AFO_STIFFNESS = 4.7 * 180.0 / math.pi
+"""N·m/rad, the biped's AFO about the orthosis angle (4.7 N·m/deg): the middle of the range
+dorsal leaf spring AFOs are fitted in for calf muscle weakness (2.8 to 6.6 N·m/deg, Waterval
+et al. 2019, J NeuroEng Rehabil 16:120). The paper's patient has no voluntary calf or shin
+muscle, so the orthosis alone holds the foot and carries the ankle's stance moment; the one-leg
+plants' AFO (``AnkleConfig.afo_stiffness``, 2 N·m/deg, from the range of commercial carbon
+AFOs at large) is unchanged (docs/decisions.md, "The biped's GRF: where the excess came
+from")."""
 ARREST_DROP_M = 0.1  # m below the lowest recorded hip height where the fall arrest catches
 HARNESS_STRETCH_M = 0.2  # m: the harness spring's stretch at its preload (a soft support)
 ARREST_SOLREF = (0.01, 1.0)  # the fall arrest's limit: (time constant s, damping ratio)
 ARREST_SOLIMP = (0.9, 0.99, 0.001, 0.5, 2.0)  # its impedance (as the joint stops')
 ARREST_TOP = 1.0  # m above the model's hip height: the arrest's (never reached) upper end
-BIPED_ANKLE = AnkleConfig(mode="afo", afo_stop_stiffness=AFO_STOP_STIFFNESS)
-"""The biped's default ankle: the passive AFO of ``AnkleConfig`` (2 N·m/deg about the
-orthosis angle, 0.5 N·m·s/rad, stops at -10 and +15 deg) with stops of AFO_STOP_STIFFNESS."""
+BIPED_ANKLE = AnkleConfig(mode="afo", afo_stiffness=BIPED_AFO_STIFFNESS,
+                          afo_stop_stiffness=AFO_STOP_STIFFNESS)
+"""The biped's default ankle: the passive AFO of ``AnkleConfig`` with BIPED_AFO_STIFFNESS
+about the orthosis angle (0.5 N·m·s/rad, stops at -10 and +15 deg) and stops of
+AFO_STOP_STIFFNESS."""
 WALKER, HARNESS = "walker", "harness"  # actuator names (motors on rootx and rootz, N)
 WALKER_FORCE, WALKER_MOMENT = "walker_force", "walker_moment"  # sensors at the hip site
 

@@ -1002,7 +1002,8 @@ class BipedOptions:
     """The biped's own options (SPEC 4.5; SI)."""
 
     ankle: AnkleConfig = BIPED_ANKLE
-    """Both ankles (default: the AFO with its stops of ``biped.AFO_STOP_STIFFNESS``)."""
+    """Both ankles (default: the AFO of ``biped.BIPED_AFO_STIFFNESS`` with its stops of
+    ``biped.AFO_STOP_STIFFNESS``)."""
     body_weight_support: float = 0.0
     """beta: the harness's upward force at the recorded hip height, as a share of M g (0: the
     legs carry the whole body; 0.3: clinical body-weight-supported training)."""
