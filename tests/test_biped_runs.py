@@ -477,7 +477,8 @@ def test_a_run_the_fall_arrest_catches_has_lost_the_leg():
     """The paper's law on a biped with the one-leg plants' softer AFO (2 N·m/deg) lets the
     body down onto the fall arrest: the run stops there, and the result (and every target's
     lost-leg rule) counts the leg as lost. (On the biped's own AFO, BIPED_AFO_STIFFNESS, the
-    paper's law walks.)"""
+    arrest catches none of seeds 0-4 over five strides; seed 0 walks, seeds 1-3 lose the leg
+    by tracking.)"""
     from fes_mujoco.evaluation.targets import run_lost
 
     soft = dataclasses.replace(BipedPlant.default_ankle,
