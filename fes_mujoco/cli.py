@@ -73,8 +73,9 @@ def _template(args, subject):
                            force_units_ok=args.force_units_ok)
 
 
-def pseudo_random_stimulation(seed: int, n: int, hold: int = 20) -> np.ndarray:
-    """(n, 2) stimulation in [-1, 1], each value held for ``hold`` control steps."""
+def pseudo_random_stimulation(seed, n: int, hold: int = 20) -> np.ndarray:
+    """(n, 2) stimulation in [-1, 1], each value held for ``hold`` control steps (``seed``:
+    numpy's, an int or a sequence of ints)."""
     rng = np.random.default_rng(seed)
     levels = rng.uniform(-1.0, 1.0, size=(n // hold + 1, 2))
     return np.repeat(levels, hold, axis=0)[:n]
@@ -97,21 +98,27 @@ def summary(args) -> int:
     print(f"gait: stride {template.stride_time:.3f} s, toe off {100 * template.toe_off_phase:.1f} %"
           f", {template.provenance.get('source', '?')}")
     n = int(round(SUMMARY_SECONDS / config.control_dt))
-    u = pseudo_random_stimulation(args.seed, n)
     print(f"{'plant':<16}{'steps/s':>10}{'x real time':>13}{'peak GRF z (BW)':>17}"
           f"{'knee range (deg)':>18}  warnings")
     for name in PLANTS:
         plant = make_plant(name, subject, template, config)
+        views = plant.leg_views()
+        # each leg its own sequence: the first leg's is --seed's, as on one leg
+        u = [pseudo_random_stimulation(args.seed if leg == 0 else (args.seed, leg), n)
+             for leg in range(plant.legs)]
         peak, knee, diverged = 0.0, [], ""
         start = time.perf_counter()
         for i in range(n):
             try:
-                plant.step(u[i, 0], u[i, 1])
+                if plant.legs == 1:
+                    plant.step(u[0][i, 0], u[0][i, 1])
+                else:
+                    plant.step_legs([row[i] for row in u])
             except (OverflowError, FloatingPointError) as exc:
                 diverged = f"diverged at t = {plant.time:.3f} s ({exc})"
                 break
-            peak = max(peak, plant.foot_grf()[1])
-            knee.append(plant.knee_angle())
+            peak = max(peak, *(v.foot_grf()[1] for v in views))
+            knee += [v.knee_angle() for v in views]
         wall = max(time.perf_counter() - start, 1e-9)
         if diverged or not knee:
             print(f"{name:<16}{'':>10}{'':>13}{'':>17}{'':>18}  {diverged or 'no steps'}")
@@ -471,7 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="refuse runs estimated to need more (default: 8, or 3/4 of this "
                         "machine's memory if less; also $FES_MUJOCO_MAX_MEMORY_GB)")
     dt_help = "s, {:g} to {:g}"
-    s = sub.add_parser("summary", parents=[common], help="build each plant and step it 1 s")
+    s = sub.add_parser("summary", parents=[common], help="build each plant and step it 1 s "
+                       "(each leg its own pseudo-random stimulation)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--physics-dt", type=_PHYSICS_DT, default=PHYSICS_DT,
                    help=dt_help.format(*limits.PHYSICS_DT_S))

@@ -191,3 +191,19 @@ def test_a_biped_refuses_what_it_cannot_take():
     assert driven.recorded_inputs == ("ankle_moment",)  # an option, marked as fed
     with pytest.raises(ValueError, match="body-weight support"):
         BipedOptions(body_weight_support=1.2)
+
+
+def test_step_legs_holds_each_legs_own_stimulation():
+    """``step_legs`` holds one (knee, hip) stimulation per leg (what ``summary`` steps the
+    biped with): opposite knee commands give each leg its own muscle activated."""
+    from fes_mujoco.sim.layout import LEG_STATE
+    from fes_mujoco.sim.plants import make_plant
+
+    plant = make_plant("biped")
+    for _ in range(100):
+        plant.step_legs([(1.0, 0.0), (-1.0, 0.0)])
+    right, left = (LEG_STATE.get(plant.state[leg], "act") for leg in range(2))
+    assert right[0] > 0.9 and right[1] < 0.05  # knee flexor, knee extensor (MUSCLES order)
+    assert left[1] > 0.9 and left[0] < 0.05
+    with pytest.raises(ValueError, match="2 legs"):
+        plant.step_legs([(0.0, 0.0)])

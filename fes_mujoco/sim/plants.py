@@ -280,6 +280,15 @@ class Plant:
         self.u = (u_knee, u_hip)
         self.advance(self.n_substeps)
 
+    def step_legs(self, commands) -> None:
+        """Hold one stimulation (knee, hip) per leg, in ``leg_names`` order, for one control
+        period (``step`` sets the first leg's alone)."""
+        if len(commands) != self.legs:
+            raise ValueError(f"{self.legs} legs, got {len(commands)} commands")
+        for leg, (uk, uh) in enumerate(commands):
+            LEG_STATE.set(self.state[leg], "u", [float(uk), float(uh)])
+        self.advance(self.n_substeps)
+
     def advance(self, n: int) -> None:
         """n physics steps with the stimulation, external torque and muscle row held (what a
         closed-loop step does, one control step at a time: ``loop_arrays``)."""
