@@ -109,3 +109,57 @@ def test_reach_limit_in_blocks_equals_the_one_by_one_scan(monkeypatch):
     for w in windows:
         for share in (0.0, 0.1, 0.5):
             assert w.reach_limit(share) == _reach_one_by_one(w, share)
+
+
+def _one_by_one(plant, ks, geometry=None) -> np.ndarray:
+    return np.array([scenarios.inverse_dynamics(plant, int(k), geometry) for k in ks]
+                    ).reshape(len(ks), 2)
+
+
+def test_inverse_dynamics_at_once_is_the_scalar_one_bit_for_bit():
+    """The vectorised inverse dynamics over a stride (``inverse_dynamics_at``) gives the
+    scalar ``inverse_dynamics``' floats exactly: on many bodies, on the contact plant's own
+    reference, on the biped's legs (loads from the body) and on a nominal model's segments."""
+    from fes_mujoco.sim.nominal import _nominal
+    from fes_mujoco.sim.plants import LegView
+
+    template = load_template()
+    plants = [make_plant("replayed_grf", p.subject, template) for p in sample_patients(25, 2)]
+    plants.append(make_plant("contact", sample_patients(1, 4)[0].subject, template))
+    biped = make_plant("biped")
+    plants += [LegView(biped, 0), LegView(biped, 1)]
+    for plant in plants:
+        n = plant.ref.stride_steps
+        ks = np.arange(0, n, 3)
+        fast = scenarios.inverse_dynamics_at(plant, ks)
+        assert fast.view(np.int64).tolist() == _one_by_one(plant, ks).view(np.int64).tolist()
+        geometry = _nominal(plant)[1]
+        fast = scenarios.inverse_dynamics_at(plant, ks, geometry)
+        assert (fast.view(np.int64).tolist()
+                == _one_by_one(plant, ks, geometry).view(np.int64).tolist())
+
+
+def test_input_gain_prior_at_once_is_the_one_by_one_sum_bit_for_bit():
+    """``nominal.input_gain_prior`` solves its samples at once: the sum of the one-by-one
+    solves, in order, exactly (many bodies, and the contact plant's own reference)."""
+    from fes_mujoco.patient import dynamics
+    from fes_mujoco.sim import nominal
+
+    def one_by_one(plant, samples=100):
+        _, geometry, p = nominal._nominal(plant)
+        ref, n = nominal._stride(plant)
+        g = np.zeros((2, 2))
+        idx = np.linspace(0, n - 1, samples).astype(int)
+        for k in idx:
+            qk, qh = ref.knee[k], ref.hip[k]
+            g += np.linalg.solve(dynamics.mass_matrix(geometry, (qk, qh)),
+                                 nominal._strength(p, qk, qh))
+        return g / len(idx)
+
+    template = load_template()
+    plants = [make_plant("replayed_grf", p.subject, template) for p in sample_patients(40, 6)]
+    plants.append(make_plant("contact", sample_patients(1, 4)[0].subject, template))
+    for plant in plants:
+        for samples in (100, 7):
+            assert (nominal.input_gain_prior(plant, samples).tobytes()
+                    == one_by_one(plant, samples).tobytes())

@@ -57,6 +57,52 @@ def force_torques(g: LegGeometry, q, force, point) -> np.ndarray:
     return T_ABS.T @ q_abs
 
 
+def mass_matrices(g: LegGeometry, q: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) ``mass_matrix(g, q)`` at n samples q ((n, 2): knee, hip) at once: the same
+    operations element by element, the same floats bit for bit."""
+    a, b = q[:, 1], q[:, 1] - q[:, 0]
+    ms, lt, cs = g.shank_mass, g.thigh_length, g.shank_com
+    m_abs = np.empty((len(q), 2, 2))
+    m_abs[:, 0, 0] = g.thigh_inertia + g.thigh_mass * g.thigh_com ** 2 + ms * lt ** 2
+    m_abs[:, 0, 1] = m_abs[:, 1, 0] = ms * lt * cs * np.cos(a - b)
+    m_abs[:, 1, 1] = g.shank_inertia + ms * cs ** 2
+    return T_ABS.T @ m_abs @ T_ABS
+
+
+def inverse_dynamics_many(g: LegGeometry, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
+                          hip_acc: np.ndarray, force: np.ndarray,
+                          point: np.ndarray) -> np.ndarray:
+    """(n, 2) joint torques (knee, hip), N·m, of ``mass_matrix(g, q) @ qdd + bias(g, q, qd,
+    hip_acc) - force_torques(g, q, force, point)`` at n samples at once (each argument (n, 2)).
+
+    The same floating-point operations as the scalar functions, element by element and in the
+    same order, so the same floats bit for bit (tests/test_setup_cache.py): the 2x2 products
+    go through numpy's stacked matmul (the BLAS call the scalar code makes, per sample; a
+    written-out sum could round differently where BLAS fuses a multiply-add), and the squares
+    of velocities through ``np.power`` with an array exponent (libm's pow, as Python's ``**``
+    on a float; numpy's ``x ** 2`` is ``x * x``, which can differ in the last bit)."""
+    n = len(q)
+    a, b = q[:, 1], q[:, 1] - q[:, 0]
+    ms, lt, cs = g.shank_mass, g.thigh_length, g.shank_com
+    inertial = (mass_matrices(g, q) @ qdd[:, :, None])[:, :, 0]
+    ad, bd = qd[:, 1], qd[:, 1] - qd[:, 0]
+    gx, gz = -hip_acc[:, 0], -GRAVITY - hip_acc[:, 1]
+    h = ms * lt * cs * np.sin(a - b)
+    two = np.full(n, 2.0)
+    coriolis = np.stack([h * np.power(bd, two), -h * np.power(ad, two)], axis=1)
+    gravity = np.stack([
+        -(g.thigh_mass * g.thigh_com + ms * lt) * (gx * np.cos(a) + gz * np.sin(a)),
+        -ms * cs * (gx * np.cos(b) + gz * np.sin(b)),
+    ], axis=1)
+    bias_ = (T_ABS.T @ (coriolis + gravity)[:, :, None])[:, :, 0]
+    kx, kz = lt * np.sin(a), lt * -np.cos(a)
+    dx, dz = point[:, 0] - kx, point[:, 1] - kz
+    fx, fz = force[:, 0], force[:, 1]
+    q_abs = np.stack([fx * (-kz) + fz * kx, fx * (-dz) + fz * dx], axis=1)
+    applied = (T_ABS.T @ q_abs[:, :, None])[:, :, 0]
+    return inertial + bias_ - applied
+
+
 def accelerations(g: LegGeometry, q, qd, tau, hip_acc=(0.0, 0.0), force=(0.0, 0.0),
                   point=(0.0, 0.0), stops: JointStops | None = None,
                   timestep: float = 0.0005) -> np.ndarray:

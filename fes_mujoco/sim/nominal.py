@@ -36,6 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from fes_mujoco.gait.readers import STANCE_THRESHOLD_N
+from fes_mujoco.gait.reference import R_HIP, R_KNEE
 from fes_mujoco.patient import dynamics
 from fes_mujoco.patient.model import leg_geometry
 from fes_mujoco.patient.muscles import TAU_ACT, TAU_DEACT, muscle_parameters, torque_angle
@@ -91,6 +92,17 @@ def _strength(p, qk: float, qh: float) -> np.ndarray:
                     for j, x in ((p.knee, qk), (p.hip, qh))])
 
 
+def _strengths(p, qk: np.ndarray, qh: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) ``_strength(p, qk[i], qh[i])`` at n samples at once (``torque_angle``'s
+    polynomial and its clamp at zero, element by element: the same floats)."""
+    out = np.zeros((len(qk), 2, 2))
+    for i, (j, x) in enumerate(((p.knee, qk), (p.hip, qh))):
+        fl, ex = (c[0] * x * x + c[1] * x + c[2] for c in (j.flexor_c, j.extensor_c))
+        # max(0.0, v) as torque_angle takes it: v where v > 0, else 0.0 (nan too)
+        out[:, i, i] = 0.5 * (np.where(fl > 0.0, fl, 0.0) + np.where(ex > 0.0, ex, 0.0))
+    return out
+
+
 def _nominal(plant: Plant):
     """(subject, geometry, muscle parameters) of the plant's nominal anthropometric model:
     the subject's height and mass with Winter's fractions and SPEC 3.1's literature muscles."""
@@ -111,11 +123,16 @@ def input_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     averaged over one reference stride, on the nominal anthropometric model."""
     _, geometry, p = _nominal(plant)
     ref, n = _stride(plant)
-    g = np.zeros((2, 2))
     idx = np.linspace(0, n - 1, samples).astype(int)
-    for k in idx:
-        qk, qh = ref.knee[k], ref.hip[k]
-        g += np.linalg.solve(dynamics.mass_matrix(geometry, (qk, qh)), _strength(p, qk, qh))
+    table = ref.matrix()
+    qk, qh = table[R_KNEE, idx], table[R_HIP, idx]
+    # every sample's solve at once (LAPACK's, per sample: the same floats as one at a time),
+    # summed in the samples' order as before
+    gains = np.linalg.solve(dynamics.mass_matrices(geometry, np.stack([qk, qh], axis=1)),
+                            _strengths(p, qk, qh))
+    g = np.zeros((2, 2))
+    for x in gains:
+        g += x
     return g / len(idx)
 
 

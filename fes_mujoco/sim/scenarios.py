@@ -156,6 +156,34 @@ def inverse_dynamics(plant: Plant, k: int, geometry=None, load=None) -> np.ndarr
             - dynamics.force_torques(g, q, grf, cop))
 
 
+def inverse_dynamics_at(plant: Plant, ks, geometry=None) -> np.ndarray:
+    """(len(ks), 2) ``inverse_dynamics(plant, k, geometry)`` at each physics step k of ``ks``,
+    at once (``dynamics.inverse_dynamics_many``: the same floats, bit for bit); the loads
+    ``reference_load``'s (on a plant whose loads come from the body, ``body_load``'s per
+    step)."""
+    r = plant.ref
+    ks = np.asarray(ks, dtype=np.intp)
+    if not len(ks):
+        return np.zeros((0, 2))
+    r.ensure(int(ks.max()))
+    table = r.matrix()
+
+    def rows(*names):
+        return np.stack([table[r.FIELDS.index(name), ks] for name in names], axis=1)
+
+    if plant.body_loads:
+        loads = [body_load(plant, int(k), geometry) for k in ks]
+        force = np.array([f for f, _ in loads], dtype=float).reshape(len(ks), 2)
+        point = np.array([c for _, c in loads], dtype=float).reshape(len(ks), 2)
+    else:
+        force = rows("grf_x", "grf_z")
+        point = np.stack([table[r.FIELDS.index("cop_rel"), ks],
+                          -table[r.FIELDS.index("hip_z"), ks]], axis=1)
+    return dynamics.inverse_dynamics_many(
+        geometry or plant.geometry, rows("knee", "hip"), rows("knee_d", "hip_d"),
+        rows("knee_dd", "hip_dd"), rows("hip_ax", "hip_az"), force, point)
+
+
 def reference_torques(plant: Plant, every: int = 5, geometry=None,
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(step indices, (n, 2) joint torques (knee, hip), N·m) over one stride from inverse
@@ -169,8 +197,7 @@ def reference_torques(plant: Plant, every: int = 5, geometry=None,
     idx = np.arange(0, n, every)
 
     def compute():
-        return np.array([inverse_dynamics(plant, int(k), geometry)
-                         for k in idx]).reshape(len(idx), 2)
+        return inverse_dynamics_at(plant, idx, geometry)
 
     if geometry is not None:
         return idx, compute()
@@ -320,9 +347,10 @@ def window_demands(plant: Plant) -> list[WindowDemand]:
         out = []
         for sign, ks in windows:
             need, fl, ex = [], [], []
-            for k in ks:
+            hip = inverse_dynamics_at(plant, ks)[:, 1].tolist()
+            for k, tau in zip(ks, hip, strict=True):
                 x, xd = r.hip[k], r.hip_d[k]
-                need.append(inverse_dynamics(plant, k)[1] + passive_resistance(p, x, xd))
+                need.append(tau + passive_resistance(p, x, xd))
                 f, e = _capacity(p, x, xd)
                 fl.append(f)
                 ex.append(e)
