@@ -163,3 +163,12 @@ def test_input_gain_prior_at_once_is_the_one_by_one_sum_bit_for_bit():
         for samples in (100, 7):
             assert (nominal.input_gain_prior(plant, samples).tobytes()
                     == one_by_one(plant, samples).tobytes())
+
+
+def test_control_times_at_once_are_the_one_by_one_times():
+    template = load_template()
+    for plant in (make_plant("replayed_grf", None, template), make_plant("contact")):
+        n = 13000
+        at_once = scenarios.control_times(plant, n)
+        one_by_one = np.array([(i * plant.n_substeps) * plant.dt for i in range(n)])
+        assert at_once.dtype == np.float64 and at_once.tobytes() == one_by_one.tobytes()

@@ -2,7 +2,8 @@
 
 Everything a plant or a controller reads per step (desired joint angles with analytic velocity
 and acceleration, the hip path, the recorded GRF and COP) is evaluated from the template in
-vectorised blocks and kept as Python lists, so a step reads floats, not numpy scalars.
+vectorised blocks and kept as one array (``ReferenceTable.matrix``, what compiled code reads) and,
+for each field read by name, a Python list, so a step reads floats, not numpy scalars.
 """
 
 from __future__ import annotations
@@ -88,10 +89,19 @@ class ReferenceTable:
         self.has_ankle = "ankle" + side in template.channels
         self._ankle_held = subject.orthosis_angle_rad
         self.n = 0
-        for name in self.FIELDS:
-            setattr(self, name, [])
         self._blocks: list[np.ndarray] = []
         self._matrix = np.empty((len(self.FIELDS), 0))
+
+    def __getattr__(self, name: str) -> list:
+        """A field's list (``ref.knee``: every index so far, plain floats), made the first
+        time it is read: the compiled loop reads ``matrix`` alone, so a run converts only the
+        fields something reads one by one (the same floats: the matrix's); ``extend_with``
+        grows it in place from then on."""
+        if name not in FIELDS or "_blocks" not in self.__dict__:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        values = self.matrix()[FIELDS.index(name)].tolist()
+        self.__dict__[name] = values
+        return values
 
     @property
     def stride_steps(self) -> int:
@@ -108,8 +118,10 @@ class ReferenceTable:
         self.n += block
 
     def extend_with(self, values: dict) -> None:
+        made = self.__dict__
         for name in self.FIELDS:
-            getattr(self, name).extend(values[name].tolist())
+            if name in made:  # a list read already grows with the table
+                made[name].extend(values[name].tolist())
         self._blocks.append(np.array([values[name] for name in self.FIELDS], dtype=float))
 
     def matrix(self) -> np.ndarray:

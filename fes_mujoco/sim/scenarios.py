@@ -5,6 +5,7 @@ All randomness comes from one ``numpy.random.Generator`` seeded by the run's see
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, replace
@@ -280,7 +281,9 @@ def required_activation(plant: Plant, geometry=None, params: MuscleParameters | 
 
 def control_times(plant: Plant, n: int) -> np.ndarray:
     """(n,) start time of each control step, s, as the plant keeps time (step index x dt)."""
-    return np.array([(i * plant.n_substeps) * plant.dt for i in range(n)])
+    # (i x substeps) x dt per step, at once: an int64 times a float is the int made a float
+    # times it, as in Python (exact below 2**53), so the same floats as one by one
+    return (np.arange(n, dtype=np.int64) * int(plant.n_substeps)) * float(plant.dt)
 
 
 def disturbance_windows(stride_time: float) -> tuple[tuple[float, float, float], ...]:
@@ -427,6 +430,15 @@ def demand_along_run(plant: Plant, scenario: Scenario, every: int = 5,
     return float(100 * act / (4 * n)), (float(out[0] / n), float(out[1] / n))
 
 
+@functools.lru_cache(maxsize=8)
+def _noise_filter(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the process noise's Butterworth low-pass at a control period ``dt`` (once per
+    process and period; read-only)."""
+    b, a = butter(NOISE_ORDER, NOISE_CUTOFF_HZ, fs=1.0 / dt)
+    b.flags.writeable = a.flags.writeable = False
+    return b, a
+
+
 def process_noise(rng: np.random.Generator, n: int, dt: float, peak: tuple[float, float],
                   level: str = "paper") -> tuple[np.ndarray, np.ndarray]:
     """((n, 2) process-noise torque (knee, hip), N·m; (2,) the white noise's SD, N·m): white
@@ -441,7 +453,7 @@ def process_noise(rng: np.random.Generator, n: int, dt: float, peak: tuple[float
         raise ValueError(f"unknown noise level {level!r}; expected one of "
                          f"{', '.join(NOISE_LEVELS)}")
     sigma = NOISE_FRACTION * np.asarray(peak, dtype=float)
-    b, a = butter(NOISE_ORDER, NOISE_CUTOFF_HZ, fs=1.0 / dt)
+    b, a = _noise_filter(dt)
     warmup = int(round(NOISE_WARMUP_S / dt))
     white = rng.standard_normal((n + warmup, 2))
     if level == "off":
