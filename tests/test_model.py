@@ -63,3 +63,30 @@ def test_shipped_scene_steps_without_warnings(shipped):
 def test_shipped_model_carries_its_licence():
     text = (models_dir() / "LICENSE").read_text()
     assert "Apache License" in text and "Version 2.0" in text
+
+
+def _mjb(m: mujoco.MjModel) -> bytes:
+    buf = np.zeros(mujoco.mj_sizeModel(m), dtype=np.uint8)
+    mujoco.mj_saveModel(m, None, buf)
+    return buf.tobytes()
+
+
+def test_the_pruned_scene_kept_per_process_builds_the_same_model(monkeypatch):
+    """``build_spec`` starts from a copy of the scene parsed and pruned once per layout
+    (``model._scene_spec``): a model built with it warm is the one built with it cold, byte
+    for byte (MJB), and a caller's change to its spec stays its own."""
+    from fes_mujoco.patient import model as model_module
+    from fes_mujoco.patient.model import ROOT_FIXED, build_spec
+
+    layouts = [dict(root=ROOT_FIXED)] + [dict(root=ROOT_SLIDING, ankle=AnkleConfig(mode=m))
+                                         for m in ("driven", "servo", "afo", "locked")]
+    subject = default_subject()
+    cold = []
+    for kw in layouts:
+        monkeypatch.setattr(model_module, "_SCENES", {})
+        cold.append(_mjb(build_model(subject, **kw)))
+    for kw, first in zip(layouts, cold, strict=True):
+        spec = build_spec(subject, **kw)
+        spec.delete(spec.joint("knee"))  # a caller's own change to its copy
+        assert _mjb(build_model(subject, **kw)) == first
+    assert len(model_module._SCENES) == 4  # driven and servo remove the same elements

@@ -172,3 +172,31 @@ def test_control_times_at_once_are_the_one_by_one_times():
         at_once = scenarios.control_times(plant, n)
         one_by_one = np.array([(i * plant.n_substeps) * plant.dt for i in range(n)])
         assert at_once.dtype == np.float64 and at_once.tobytes() == one_by_one.tobytes()
+
+
+def test_warm_up_compiles_once_per_plant_class_and_kernels(monkeypatch):
+    """``closed_loop.warm_up`` steps a scratch copy once per process for each plant class and
+    kernel kinds; a later run of the same kind is not warmed again (its result is the same:
+    warm_up changes nothing)."""
+    from fes_mujoco.sim import closed_loop
+    from fes_mujoco.sim.compiled import functions
+
+    if not functions().compiled:
+        return  # nothing to compile (FES_MUJOCO_JIT=0)
+    monkeypatch.setattr(closed_loop, "_WARM", set())
+    spec = RunSpec(strides=1, convergence=False)
+    cold = execute(spec).result
+    assert len(closed_loop._WARM) == 1
+    built = []
+    real = type(make_plant("replayed_grf")).loop_arrays
+
+    def counting(self, *args, **kwargs):
+        built.append(kwargs.get("data") is not None)  # warm_up's scratch data
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(type(make_plant("replayed_grf")), "loop_arrays", counting)
+    warm = execute(spec).result
+    assert built == [False]  # the run's own arrays only
+    for r in (cold, warm):
+        r.pop("timing")
+    assert cold == warm

@@ -36,12 +36,15 @@ STOP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # joint stops: MuJoCo impedance (dm
 ANKLE_MODES = ("driven", "servo", "afo", "locked")
 
 
+_PACKAGE = Path(__file__).resolve().parents[1]  # the fes_mujoco folder
+
+
 def models_dir() -> Path:
     """The ``models/leg`` folder: $FES_MUJOCO_MODELS, else the copy an installed wheel carries
     (``fes_mujoco/models/leg``, put there by setup.py), else the repository's ``models/leg``
     (a clone or an editable install)."""
     env = os.environ.get("FES_MUJOCO_MODELS")
-    package = Path(__file__).resolve().parents[1]
+    package = _PACKAGE
     candidates = [Path(env)] if env else [package / "models" / "leg",
                                           package.parent / "models" / "leg"]
     for path in candidates:
@@ -281,7 +284,7 @@ def build_spec(subject: Subject, *, root: str = ROOT_SLIDING, timestep: float = 
     contact = contact or ContactConfig()
     ankle = ankle if ankle is not None and root == ROOT_SLIDING else AnkleConfig(mode="locked")
     foot = foot or subject_geometry(subject)
-    spec = mujoco.MjSpec.from_file(str(models_dir() / SCENE_FILE))
+    spec = _scene_spec(root, ankle)
     spec.option.timestep = timestep
     spec.option.gravity = [0.0, 0.0, -GRAVITY]
     spec.modelname = f"fes_leg_{subject.name}"
@@ -339,23 +342,58 @@ def build_spec(subject: Subject, *, root: str = ROOT_SLIDING, timestep: float = 
         else:
             joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
 
-    # The pelvis does not rotate (SPEC 4.2 default): remove the pitch hinge and its drive.
-    spec.delete(spec.actuator("pelvis_pitch_drive"))
-    spec.delete(spec.joint("pelvis_pitch"))
+    # the pelvis pitch hinge and its drive, and on the fixed root the root slides and their
+    # drives, are gone already (``_removed``)
     if root == ROOT_FIXED:
-        for name in ("pelvis_x_drive", "pelvis_z_support"):
-            spec.delete(spec.actuator(name))
-        for name in ("rootx", "rootz"):
-            spec.delete(spec.joint(name))
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    elif root == ROOT_SLIDING:
+    else:
         spec.joint("rootx").armature = ROOT_ARMATURE
         if imposed_z:
             spec.joint("rootz").armature = ROOT_ARMATURE
         add_foot_sensors(spec, foot_points(foot))
-    else:
-        raise ValueError(f"unknown root layout {root!r}; expected 'fixed' or 'sliding'")
     return spec
+
+
+def _removed(root: str, ankle: AnkleConfig) -> tuple[tuple[str, str], ...]:
+    """((kind, name), ...) of the scene's elements a model of this root layout and ankle
+    does without, in the order they are removed: the ankle's (locked: its hinge and drive;
+    the AFO: the drive), the pelvis pitch hinge and its drive (the pelvis does not rotate,
+    SPEC 4.2's default), and on the fixed root the root slides and their drives."""
+    if root not in (ROOT_FIXED, ROOT_SLIDING):
+        raise ValueError(f"unknown root layout {root!r}; expected 'fixed' or 'sliding'")
+    out = []
+    if not ankle.hinged:
+        out += [("actuator", "ankle_drive"), ("joint", "ankle")]
+    elif ankle.mode == "afo":  # the driven ankle's bare hinge (leg.xml's), no drive
+        out += [("actuator", "ankle_drive")]
+    out += [("actuator", "pelvis_pitch_drive"), ("joint", "pelvis_pitch")]
+    if root == ROOT_FIXED:
+        out += [("actuator", "pelvis_x_drive"), ("actuator", "pelvis_z_support"),
+                ("joint", "rootx"), ("joint", "rootz")]
+    return tuple(out)
+
+
+_SCENES: dict = {}  # (folder, its files' stats, removed elements) -> the pruned scene's MjSpec
+
+
+def _scene_spec(root: str, ankle: AnkleConfig) -> mujoco.MjSpec:
+    """A copy of the scene's MjSpec with the elements ``_removed`` names removed: parsed and
+    pruned once per process and model files (a parse costs about 0.5 ms, a removal 0.1 ms;
+    a copy 0.03 ms), the sizes and masses then written on the copy by ``build_spec``. The
+    same model, byte for byte, as parsing and removing afresh (tests/test_model.py)."""
+    folder = models_dir()
+    files = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size)
+                  for f in sorted(folder.glob("*.xml")))
+    key = (str(folder), files, _removed(root, ankle))
+    base = _SCENES.get(key)
+    if base is None:
+        base = mujoco.MjSpec.from_file(str(folder / SCENE_FILE))
+        for kind, name in key[2]:
+            base.delete(getattr(base, kind)(name))
+        for stale in [k for k in _SCENES if k[:2] != key[:2]]:  # of files since changed
+            del _SCENES[stale]
+        _SCENES[key] = base
+    return base.copy()
 
 
 def _set_ankle(spec: mujoco.MjSpec, g: LegGeometry, ankle: AnkleConfig) -> None:
@@ -365,9 +403,7 @@ def _set_ankle(spec: mujoco.MjSpec, g: LegGeometry, ankle: AnkleConfig) -> None:
     the recorded moment and the impedance), a servo (armature) or an AFO (spring about the
     orthosis angle, damper, stops), and a torque sensor at the ankle."""
     foot, joint = spec.body("foot"), spec.joint("ankle")
-    if not ankle.hinged:
-        spec.delete(spec.actuator("ankle_drive"))
-        spec.delete(joint)
+    if not ankle.hinged:  # the hinge and its drive are gone (``_removed``)
         half = 0.5 * g.orthosis_angle  # dorsiflexion lifts the toes: a rotation about -y
         foot.quat = [math.cos(half), 0.0, -math.sin(half), 0.0]
         # welded: its mass is the shank's (LegGeometry), so the foot body carries none of its
@@ -398,7 +434,6 @@ def _set_ankle(spec: mujoco.MjSpec, g: LegGeometry, ankle: AnkleConfig) -> None:
             stop.stiffness = [ankle.afo_stop_stiffness, 0.0, 0.0]
             stop.springlength = stops
             stop.wrap_joint("ankle", 1.0)
-        spec.delete(spec.actuator("ankle_drive"))
     s = spec.add_sensor()
     s.name, s.type = "ankle_torque", mujoco.mjtSensor.mjSENS_TORQUE
     s.objtype, s.objname = mujoco.mjtObj.mjOBJ_SITE, "ankle"

@@ -345,23 +345,34 @@ def _run_python(plant, controllers, arrays, fns, n, scenario, schedule, progress
                              plant.leg_names, footed=plant.has_foot)
 
 
+_WARM: set = set()  # what warm_up has compiled in this process: (functions, plant class, kernels)
+
+
 def warm_up(plant, controller) -> None:
     """Compile (or load from numba's cache) the step functions a run of this plant and
     controller calls, so a timed run does not include it; changes nothing (the steps run on
-    a scratch copy of the plant's data and state)."""
+    a scratch copy of the plant's data and state). Once per process for each plant class and
+    controllers' kernel kinds (the argument types numba compiles for): after that a call
+    would find them compiled."""
     fns = compiled_step.functions()
     if not fns.compiled or not isinstance(plant, MujocoPlant):
         return
-    arrays = plant.loop_arrays(1, None, data=mujoco.MjData(plant.model))
-    arrays.state = plant.state.copy()
     kernels = None
     if plant.whole_run_compiled:
         kernels = [controller_kernel(c, [plant.time]) for c in _per_leg(plant, controller)]
-    if kernels is not None and all(k is not None for k in kernels):
+    whole = kernels is not None and all(k is not None for k in kernels)
+    key = (id(fns), type(plant), plant.legs,
+           tuple(k.kind for k in kernels) if whole else None)
+    if key in _WARM:
+        return
+    arrays = plant.loop_arrays(1, None, data=mujoco.MjData(plant.model))
+    arrays.state = plant.state.copy()
+    if whole:
         fns.run_steps(*arrays.run_args(fns, 0, 0, plant.k, stacked_kernels(kernels)))
     else:
         fns.observe(*arrays.observe_args(0, plant.k))
         fns.advance(*arrays.advance_args(fns, 0, plant.k, plant.n_substeps, 1.0))
+    _WARM.add(key)
 
 
 def replay_torques(plant: MujocoPlant, torques: np.ndarray) -> bool:
