@@ -200,3 +200,33 @@ def test_warm_up_compiles_once_per_plant_class_and_kernels(monkeypatch):
     for r in (cold, warm):
         r.pop("timing")
     assert cold == warm
+
+
+def test_a_compiled_cohort_run_converts_no_reference_field_to_a_list():
+    """The reference's lists are made when something reads a field one by one
+    (``ReferenceTable.__getattr__``); a compiled run's setup, loop and scoring read the
+    matrix (``values`` for one index), so none is made, and a list made later holds the
+    matrix's floats."""
+    from fes_mujoco.gait.reference import FIELDS
+
+    run = execute(RunSpec(strides=1, convergence=False), sample_patients(1, 9)[0].subject,
+                  load_template())
+    r = run.plant.ref
+    assert run.trace.loop == "compiled"
+    assert [f for f in FIELDS if f in vars(r)] == []
+    m = r.matrix()
+    for i, name in enumerate(FIELDS):
+        assert getattr(r, name) == m[i].tolist() and len(getattr(r, name)) == r.n
+    r.ensure(r.n)  # a list read already grows with the table
+    assert r.knee == r.matrix()[0].tolist() and len(r.knee) == r.n
+
+
+def test_reference_partition_extremes_are_pythons_min_and_max():
+    from fes_mujoco.sim import nominal
+
+    rows = [np.array([0.3, -0.0, 0.0, 0.5]), np.array([0.0, -0.0, 1.0]),
+            np.array([2.0, np.nan, -1.0]), np.array([np.nan, 1.0]), np.array([-2.5, 3.25])]
+    for row in rows:
+        for pick in (min, max):
+            got, want = nominal._extreme(pick, row), pick(row.tolist())
+            assert repr(got) == repr(want)

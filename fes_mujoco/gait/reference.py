@@ -128,9 +128,21 @@ class ReferenceTable:
         """(len(FIELDS), n) every field at every index so far, FIELDS order (for compiled
         code; the same floats as the lists)."""
         if self._matrix.shape[1] != self.n:
-            self._matrix = np.concatenate(self._blocks, axis=1)
+            blocks = self._blocks
+            self._matrix = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
             self._blocks = [self._matrix]
         return self._matrix
+
+    def values(self, k: int, names) -> tuple[float, ...]:
+        """The fields ``names`` at index k, plain floats: from their lists where something
+        read them already, else from the matrix (the same floats), so that reading one index
+        converts no field to a list."""
+        self.ensure(k)
+        made = self.__dict__
+        if all(name in made for name in names):
+            return tuple(made[name][k] for name in names)
+        m = self.matrix()
+        return tuple(float(m[FIELDS.index(name), k]) for name in names)
 
     def sample(self, t) -> dict:
         """Every field at times t (s), as arrays: the template's channels (``template_values``,

@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from fes_mujoco.gait.readers import STANCE_THRESHOLD_N
-from fes_mujoco.gait.reference import R_HIP, R_KNEE
+from fes_mujoco.gait.reference import R_HIP, R_HIP_D, R_KNEE, R_KNEE_D
 from fes_mujoco.patient import dynamics
 from fes_mujoco.patient.model import leg_geometry
 from fes_mujoco.patient.muscles import TAU_ACT, TAU_DEACT, muscle_parameters, torque_angle
@@ -219,9 +219,18 @@ def reference_partition(plant: Plant, n: int = MEMBERSHIPS,
                         margin: float = PARTITION_MARGIN) -> FuzzyPartition:
     """n memberships per state input spread over one stride's reference range plus a margin."""
     ref, k = _stride(plant)
-    cols = (ref.knee, ref.knee_d, ref.hip, ref.hip_d)
-    return FuzzyPartition.uniform([min(c[:k]) for c in cols], [max(c[:k]) for c in cols],
-                                  n, margin)
+    m = ref.matrix()
+    rows = [m[i, :k] for i in (R_KNEE, R_KNEE_D, R_HIP, R_HIP_D)]
+    return FuzzyPartition.uniform([_extreme(min, r) for r in rows],
+                                  [_extreme(max, r) for r in rows], n, margin)
+
+
+def _extreme(pick, row: np.ndarray) -> float:
+    """``pick(row.tolist())`` (min or max) from numpy's reduction: the same float, but where
+    the two could differ (a zero, whose sign Python takes from the first of them, or a nan,
+    which Python's comparisons skip) Python's on the list."""
+    x = float(row.min() if pick is min else row.max())
+    return x if x != 0.0 and x == x else pick(row.tolist())
 
 
 def paper_config(plant: Plant, g_prior_scale: float = 1.0) -> AfsmcConfig:

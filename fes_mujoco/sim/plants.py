@@ -306,16 +306,16 @@ class Plant:
         for ref in self.refs:
             while ref.n <= last:
                 ref.ensure(ref.n)
+            ref.matrix()  # its blocks joined now too, for the loop's arrays
 
     def reset(self, q=None, qd=None, activation=(0.0, 0.0, 0.0, 0.0)) -> None:
         """Back to t = 0 on the reference (or the joint state q, qd given as (knee, hip); on a
         plant of several legs one (knee, hip) per leg, or the first leg's alone with the others
         on their references)."""
         self.k = 0
-        self.ref.ensure(0)
-        r = self.ref
-        q = (r.knee[0], r.hip[0]) if q is None else q
-        qd = (r.knee_d[0], r.hip_d[0]) if qd is None else qd
+        knee, hip, knee_d, hip_d = self.ref.values(0, ("knee", "hip", "knee_d", "hip_d"))
+        q = (knee, hip) if q is None else q
+        qd = (knee_d, hip_d) if qd is None else qd
         self.muscles.reset(activation)
         self.leg_external = [[0.0, 0.0] for _ in range(self.legs)]
         s = self.state  # nothing of an earlier episode shows after a reset
@@ -455,9 +455,8 @@ class Plant:
 
     def reference_state(self):
         """(q_d, q_d', q_d'') of (knee, hip) at the current time."""
-        r, k = self.ref, self.k
-        r.ensure(k)
-        return ((r.knee[k], r.hip[k]), (r.knee_d[k], r.hip_d[k]), (r.knee_dd[k], r.hip_dd[k]))
+        qk, qh, vk, vh, ak, ah = self.ref.values(self.k, _REFERENCE_STATE)
+        return ((qk, qh), (vk, vh), (ak, ah))
 
     def _arrays(self, n: int, scenario, kind: int, qpos, qvel, ctrl, qfrc, gravity, sd,
                 warnings, mp, dp, li: dict, lf: dict, bi: dict, bf: dict) -> LoopArrays:
@@ -484,6 +483,9 @@ class Plant:
             external=external, rows=rows, state=self.state, work=np.zeros((3, 3)),
             points=np.empty((MAX_POINTS, 4)), command=np.zeros((self.legs, 2)),
             **trace_arrays(n, self.legs, self.has_foot))
+
+
+_REFERENCE_STATE = ("knee", "hip", "knee_d", "hip_d", "knee_dd", "hip_dd")
 
 
 class LegView:
