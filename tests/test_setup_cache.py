@@ -230,3 +230,16 @@ def test_reference_partition_extremes_are_pythons_min_and_max():
         for pick in (min, max):
             got, want = nominal._extreme(pick, row), pick(row.tolist())
             assert repr(got) == repr(want)
+
+
+def test_input_digests_read_once_while_the_file_stays_the_same(tmp_path, monkeypatch):
+    from fes_mujoco.evaluation import results
+    from fes_mujoco.files import sha256_file
+
+    monkeypatch.setattr(results, "_DIGESTS", {})
+    f = tmp_path / "subject.toml"
+    f.write_text("mass_kg = 70\n")
+    first = results.input_files(f)["subject"][0]["sha256"]
+    assert first == sha256_file(f) and results.input_files(f)["subject"][0]["sha256"] == first
+    f.write_text("mass_kg = 71.5\n")  # another size: read again
+    assert results.input_files(f)["subject"][0]["sha256"] == sha256_file(f) != first

@@ -77,8 +77,22 @@ def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> 
     model = models_dir()
     files = {"subject": [subject or DEFAULT_SUBJECT_FILE], "gait": list(gait or [TEMPLATE_FILE]),
              "model": [model / "scene.xml", model / "leg.xml"]}
-    return {k: [{"path": str(Path(f).resolve()), "sha256": sha256_file(f)} for f in v]
+    return {k: [{"path": str(Path(f).resolve()), "sha256": _input_sha256(Path(f))} for f in v]
             for k, v in files.items()}
+
+
+_DIGESTS: dict = {}  # (path, device, inode, size, mtime ns) -> sha256 of an input file
+
+
+def _input_sha256(path: Path) -> str:
+    """``sha256_file(path)``, read once per process while the file stays the same file of the
+    same size and modification time (every run's provenance names the model's files)."""
+    st = path.stat()
+    key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    digest = _DIGESTS.get(key)
+    if digest is None:
+        digest = _DIGESTS[key] = sha256_file(path)
+    return digest
 
 
 def provenance(inputs: dict | None = None) -> dict:

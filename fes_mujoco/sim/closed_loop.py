@@ -189,7 +189,8 @@ def run_closed_loop(plant: Plant, controller, n_steps: int | None = None, *,
     kernels = None
     if fns.run_steps is not None and plant.whole_run_compiled and schedule is None:
         k0, nsub, dt = plant.k, plant.n_substeps, plant.dt
-        times = [(k0 + i * nsub) * dt for i in range(n_steps)]
+        # (k0 + i x substeps) x dt: int64 then times a float, as in Python (exact ints)
+        times = ((k0 + np.arange(n_steps, dtype=np.int64) * nsub) * dt).tolist()
         kernels = [controller_kernel(c, times) for c in controllers]
         if any(k is None for k in kernels) or len({k.kind for k in kernels}) > 1:
             kernels = None
