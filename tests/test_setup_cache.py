@@ -243,3 +243,51 @@ def test_input_digests_read_once_while_the_file_stays_the_same(tmp_path, monkeyp
     assert first == sha256_file(f) and results.input_files(f)["subject"][0]["sha256"] == first
     f.write_text("mass_kg = 71.5\n")  # another size: read again
     assert results.input_files(f)["subject"][0]["sha256"] == sha256_file(f) != first
+
+
+def test_stance_priors_at_once_are_the_one_by_one_ones_bit_for_bit():
+    """``nominal.stance_gain_prior`` and ``stance_load`` (and the body's loads under them,
+    ``scenarios.body_loads``) at once give the one-by-one loops' floats exactly: contact
+    plants of several bodies, and the biped's legs (loads from the body)."""
+    from fes_mujoco.gait.readers import STANCE_THRESHOLD_N
+    from fes_mujoco.sim import nominal
+    from fes_mujoco.sim.plants import LegView
+
+    def gain(plant, samples=100):
+        nom, geometry, p = nominal._nominal(plant)
+        ref, n = nominal._stride(plant)
+        g, count = np.zeros((2, 2)), 0
+        for k in np.linspace(0, n - 1, samples).astype(int):
+            (_, fz), (cop, _) = scenarios.reference_load(plant, int(k), geometry)
+            if fz < STANCE_THRESHOLD_N:
+                continue
+            qk, qh = ref.knee[k], ref.hip[k]
+            ankle_z = -geometry.thigh_length * np.cos(qh) - geometry.shank_length * np.cos(
+                qh - qk)
+            g += nominal.closed_chain_gain(geometry, nom.mass_kg, (qk, qh),
+                                           (cop, ankle_z - geometry.ankle_height),
+                                           nominal._strength(p, qk, qh))
+            count += 1
+        return g / count
+
+    def load(plant):
+        ref, n = nominal._stride(plant)
+        geometry = nominal._nominal(plant)[1]
+        fz = ([scenarios.reference_load(plant, k, geometry)[0][1] for k in range(n)]
+              if plant.body_loads else ref.grf_z[:n])
+        return float(np.mean([f for f in fz if f >= STANCE_THRESHOLD_N])) / \
+            plant.subject.weight_n
+
+    template = load_template()
+    plants = [make_plant("contact", p.subject, template) for p in sample_patients(4, 8)]
+    biped = make_plant("biped")
+    plants += [LegView(biped, 0), LegView(biped, 1)]
+    for plant in plants:
+        assert nominal.stance_gain_prior(plant).tobytes() == gain(plant).tobytes()
+        assert repr(nominal.stance_load(plant)) == repr(load(plant))
+        if plant.body_loads:
+            ks = np.arange(0, plant.ref.stride_steps, 7)
+            force, point = scenarios.body_loads(plant, ks)
+            one = [scenarios.body_load(plant, int(k)) for k in ks]
+            assert repr(force.tolist()) == repr([list(f) for f, _ in one])
+            assert repr(point.tolist()) == repr([list(c) for _, c in one])

@@ -36,13 +36,13 @@ from dataclasses import replace
 import numpy as np
 
 from fes_mujoco.gait.readers import STANCE_THRESHOLD_N
-from fes_mujoco.gait.reference import R_HIP, R_HIP_D, R_KNEE, R_KNEE_D
+from fes_mujoco.gait.reference import R_GRF_Z, R_HIP, R_HIP_D, R_KNEE, R_KNEE_D
 from fes_mujoco.patient import dynamics
 from fes_mujoco.patient.model import leg_geometry
 from fes_mujoco.patient.muscles import TAU_ACT, TAU_DEACT, muscle_parameters, torque_angle
 from fes_mujoco.patient.subject import Subject
 from fes_mujoco.sim.plants import Plant
-from fes_mujoco.sim.scenarios import reference_load, reference_torques, required_activation
+from fes_mujoco.sim.scenarios import reference_loads, reference_torques, required_activation
 from fes_mujoco_controllers.afsmc import AfsmcConfig
 from fes_mujoco_controllers.fuzzy import FuzzyPartition
 from fes_mujoco_controllers.pid import PidConfig
@@ -162,6 +162,34 @@ def closed_chain_gain(geometry, body_mass: float, q, contact, strength) -> np.nd
     return (p @ mi @ bmat)[1:, :]
 
 
+def closed_chain_gains(geometry, body_mass: float, q: np.ndarray, contact: np.ndarray,
+                       strength: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) ``closed_chain_gain`` at n samples at once (q, contact (n, 2), strength
+    (n, 2, 2)): the same operations element by element and the same LAPACK and BLAS calls per
+    sample (numpy's stacked inv, solve and matmul), the same floats."""
+    n = len(q)
+    qk, qh = q[:, 0], q[:, 1]
+    a, b = qh, qh - qk
+    g = geometry
+    m = np.zeros((n, 3, 3))
+    m[:, 0, 0] = body_mass
+    m[:, 0, 1] = m[:, 1, 0] = -g.shank_mass * g.shank_com * np.sin(b)
+    m[:, 0, 2] = m[:, 2, 0] = (g.thigh_mass * g.thigh_com + g.shank_mass * g.thigh_length
+                               ) * np.sin(a) + g.shank_mass * g.shank_com * np.sin(b)
+    m[:, 1:, 1:] = dynamics.mass_matrices(g, q)
+    kx, kz = g.thigh_length * np.sin(a), g.thigh_length * -np.cos(a)
+    cx, cz = contact[:, 0], contact[:, 1]
+    j = np.zeros((n, 2, 3))
+    j[:, 0, 1], j[:, 0, 2] = cz - kz, -cz
+    j[:, 1, 0], j[:, 1, 1], j[:, 1, 2] = 1.0, -(cx - kx), cx
+    mi = np.linalg.inv(m)
+    jt = np.swapaxes(j, 1, 2)
+    p = np.eye(3) - mi @ jt @ np.linalg.solve(j @ mi @ jt, j)
+    bmat = np.zeros((n, 3, 2))
+    bmat[:, 1:, :] = strength
+    return (p @ mi @ bmat)[:, 1:, :]
+
+
 def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     """The closed-chain G averaged over the reference's stance, on the nominal
     anthropometric model: the foot pinned at the recording's COP (on a plant whose loads come
@@ -169,21 +197,23 @@ def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     below the nominal ankle (nothing of the plant's own foot or floor)."""
     nominal, geometry, p = _nominal(plant)
     ref, n = _stride(plant)
-    g, count = np.zeros((2, 2)), 0
-    for k in np.linspace(0, n - 1, samples).astype(int):
-        (_, fz), (cop, _) = reference_load(plant, int(k), geometry)
-        if fz < STANCE_THRESHOLD_N:
-            continue
-        qk, qh = ref.knee[k], ref.hip[k]
-        b = qh - qk
-        ankle_z = -geometry.thigh_length * np.cos(qh) - geometry.shank_length * np.cos(b)
-        contact = (cop, ankle_z - geometry.ankle_height)
-        g += closed_chain_gain(geometry, nominal.mass_kg, (qk, qh), contact,
-                               _strength(p, qk, qh))
-        count += 1
-    if not count:
+    ks = np.linspace(0, n - 1, samples).astype(int)
+    force, point = reference_loads(plant, ks, geometry)
+    stance = ~(force[:, 1] < STANCE_THRESHOLD_N)  # the samples a foot is loaded in
+    ks, cop = ks[stance], point[stance, 0]
+    if not len(ks):
         raise ValueError("the reference has no stance to put a foot on the floor in")
-    return g / count
+    table = ref.matrix()
+    qk, qh = table[R_KNEE, ks], table[R_HIP, ks]
+    b = qh - qk
+    ankle_z = -geometry.thigh_length * np.cos(qh) - geometry.shank_length * np.cos(b)
+    contact = np.stack([cop, ankle_z - geometry.ankle_height], axis=1)
+    gains = closed_chain_gains(geometry, nominal.mass_kg, np.stack([qk, qh], axis=1),
+                               contact, _strengths(p, qk, qh))
+    g = np.zeros((2, 2))
+    for x in gains:  # summed in the samples' order
+        g += x
+    return g / len(ks)
 
 
 def stance_load(plant: Plant) -> float:
@@ -194,10 +224,10 @@ def stance_load(plant: Plant) -> float:
     ref, n = _stride(plant)
     if plant.body_loads:
         _, geometry, _ = _nominal(plant)
-        fz = [reference_load(plant, k, geometry)[0][1] for k in range(n)]
+        fz = reference_loads(plant, np.arange(n), geometry)[0][:, 1]
     else:
-        fz = ref.grf_z[:n]
-    loads = [f for f in fz if f >= STANCE_THRESHOLD_N]
+        fz = ref.matrix()[R_GRF_Z, :n]
+    loads = fz[fz >= STANCE_THRESHOLD_N]  # in order: the mean of the list the loop made
     return float(np.mean(loads)) / plant.subject.weight_n
 
 

@@ -130,6 +130,46 @@ def body_load(plant: Plant, k: int, geometry=None) -> tuple[tuple, tuple]:
     return (fx, fz), (x, -h)
 
 
+def body_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.ndarray]:
+    """((n, 2) (fx, fz) N, (n, 2) (x, z) m from the hip): ``body_load`` at each physics step
+    of ``ks`` at once, its operations element by element (numpy's sin is libm's, as
+    ``math.sin``; ``min(v, 1.0)`` is ``where(1.0 < v, 1.0, v)``), the same floats."""
+    r, g, tpl = plant.ref, geometry or plant.geometry, plant.template
+    ks = np.asarray(ks, dtype=np.int64)
+    r.ensure(int(ks.max()) if len(ks) else 0)
+    table = r.matrix()
+    t = r.t0 + ks * r.dt
+    beta = getattr(plant, "body_weight_support", 0.0)
+    fz = body_share(tpl, t) * (1.0 - beta) * plant.subject.mass_kg * GRAVITY
+    qk, qh = table[r.FIELDS.index("knee"), ks], table[r.FIELDS.index("hip"), ks]
+    ankle_x = g.thigh_length * np.sin(qh) + g.shank_length * np.sin(qh - qk)
+    p = np.mod(t, tpl.stride_time) / tpl.stride_time
+    roll = p / tpl.toe_off_phase
+    roll = np.where(1.0 < roll, 1.0, roll)
+    x = ankle_x - g.heel + (g.heel + g.toe) * roll
+    h = table[r.FIELDS.index("hip_z"), ks]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fx = np.where(h > 0, -fz * x / h, 0.0)
+    return np.stack([fx, fz], axis=1), np.stack([x, -h], axis=1)
+
+
+def reference_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.ndarray]:
+    """((n, 2) (fx, fz) N, (n, 2) (x, z) m from the hip): ``reference_load`` at each physics
+    step of ``ks`` at once (the same floats)."""
+    if plant.body_loads:
+        return body_loads(plant, ks, geometry)
+    r = plant.ref
+    ks = np.asarray(ks, dtype=np.intp)
+    r.ensure(int(ks.max()) if len(ks) else 0)
+    table = r.matrix()
+
+    def row(name):
+        return table[r.FIELDS.index(name), ks]
+
+    return (np.stack([row("grf_x"), row("grf_z")], axis=1),
+            np.stack([row("cop_rel"), -row("hip_z")], axis=1))
+
+
 def reference_load(plant: Plant, k: int, geometry=None) -> tuple[tuple, tuple]:
     """((fx, fz) N, (x, z) m from the hip) of the load on the foot that the reference's
     inverse dynamics assumes at physics step k: the recorded GRF at the recorded COP, or on a
@@ -160,8 +200,7 @@ def inverse_dynamics(plant: Plant, k: int, geometry=None, load=None) -> np.ndarr
 def inverse_dynamics_at(plant: Plant, ks, geometry=None) -> np.ndarray:
     """(len(ks), 2) ``inverse_dynamics(plant, k, geometry)`` at each physics step k of ``ks``,
     at once (``dynamics.inverse_dynamics_many``: the same floats, bit for bit); the loads
-    ``reference_load``'s (on a plant whose loads come from the body, ``body_load``'s per
-    step)."""
+    ``reference_loads``'."""
     r = plant.ref
     ks = np.asarray(ks, dtype=np.intp)
     if not len(ks):
@@ -172,14 +211,7 @@ def inverse_dynamics_at(plant: Plant, ks, geometry=None) -> np.ndarray:
     def rows(*names):
         return np.stack([table[r.FIELDS.index(name), ks] for name in names], axis=1)
 
-    if plant.body_loads:
-        loads = [body_load(plant, int(k), geometry) for k in ks]
-        force = np.array([f for f, _ in loads], dtype=float).reshape(len(ks), 2)
-        point = np.array([c for _, c in loads], dtype=float).reshape(len(ks), 2)
-    else:
-        force = rows("grf_x", "grf_z")
-        point = np.stack([table[r.FIELDS.index("cop_rel"), ks],
-                          -table[r.FIELDS.index("hip_z"), ks]], axis=1)
+    force, point = reference_loads(plant, ks, geometry)
     return dynamics.inverse_dynamics_many(
         geometry or plant.geometry, rows("knee", "hip"), rows("knee_d", "hip_d"),
         rows("knee_dd", "hip_dd"), rows("hip_ax", "hip_az"), force, point)
