@@ -379,7 +379,7 @@ def bench_cmd(args) -> int:
 
     _output_file(args.json, "--json")
     cohort = {} if args.cohort_patients is None else {"cohort_patients": args.cohort_patients}
-    doc = bench(strides=args.strides, repeats=args.repeats, **cohort)
+    doc = bench(strides=args.strides, repeats=args.repeats, validate=args.validate, **cohort)
     if args.json:
         write_json(args.json, doc)
         print(f"wrote {args.json}")
@@ -601,6 +601,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="N", help="patients of the cohort figure: runs/s on 1 and on all "
                    "workers (default 400; 0: skip it; with a few hundred or fewer the ratio "
                    "understates the scaling: the last batches leave workers idle)")
+    b.add_argument("--validate", action="store_true",
+                   help="also run the README's validate (minutes) and print its phases")
     b.set_defaults(func=bench_cmd)
     ca = sub.add_parser("calibrate", parents=[common], help="fit the foot and floor to the "
                         "recording (SPEC 4.3) and save them for --foot")

@@ -154,9 +154,16 @@ def test_validate_knows_its_whole_total_before_the_first_run(tmp_path, monkeypat
     monkeypatch.setattr(validate_module, "ABLATION_SCENARIOS",
                         validate_module.ABLATION_SCENARIOS[:1])  # fixed
     monkeypatch.setattr(validate_module, "NOISE_ABLATIONS", ())
+    timings = {}
     validate_module.validate(["replayed_grf"], tmp_path, quick=True, seeds=1,
-                             controllers=("afsmc",), figures=False, envelope=False)
+                             controllers=("afsmc",), figures=False, envelope=False,
+                             timings=timings)
     (p,) = seen  # the ablation rows are afsmc's, so they run with it
+    assert list(timings["phases_s"]) == ["runs", "ablation", "report"]  # bench --validate's
+    assert timings["phases_s"] == p.phase_s and all(v >= 0 for v in p.phase_s.values())
+    assert set(timings["runs_summed_s"]) == {"setup", "loops", "companions", "recordings",
+                                             "figures"}
+    assert timings["runs_summed_s"]["loops"] > 0
     assert len(p.durations) == 4 + 2 and p.run == 6  # every begin was counted up front
     strides = sum(validate_module.QUICK_STRIDES.values()) + 2 * 2  # ablations: fixed's 2
     assert abs(p.total - strides * p.durations[0] / 2) < 1e-9

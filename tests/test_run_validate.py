@@ -163,6 +163,11 @@ def test_bench_json_has_the_spec_fields(tmp_path, monkeypatch):
     assert doc["controller_plain_step_p99_us"] >= doc["controller_plain_step_median_us"] > 0
     assert doc["logging_overhead_pct"] > 0
     assert set(doc["python_loop_us_per_step"]) == plants
+    assert set(doc["setup_ms_per_run"]) == plants and "validate" not in doc  # not asked
+    for plant in plants:
+        assert doc["setup_ms_per_run_fresh"][plant]["n"] == 2  # afsmc's run and pid's
+        assert doc["setup_ms_per_run"][plant]["n"] == bench.SETUP_PATIENTS
+        assert set(doc["closed_loop_us_per_step_by_controller"][plant]) == {"afsmc", "pid"}
     if doc["loop"].startswith("compiled"):
         for plant in plants:
             assert 0 < doc["bare_compiled_us_per_step_by_plant"][plant]

@@ -4,9 +4,11 @@ For each plant, on the same model (physics 0.5 ms, control 1 ms): bare physics r
 torques a closed-loop run produced (``mj_step`` from a Python loop, SPEC 13's reference figure,
 and from compiled code); the closed loop is plant (muscles, drives, GRF) plus AFSMC, compiled
 (the default) and in Python (the fallback, and the loop before the compiled one); logging is
-the rerun recording's time against the run's. The controller step is timed alone on the states
-of a run. Each figure is repeated and reported as median [min, max]; the first, untimed run of
-each plant compiles the loop and samples the reference.
+the rerun recording's time against the run's; each plant's pid loop and a run's setup beside
+them. The controller step is timed alone on the states of a run; the cohort's runs/s on 1 and
+on all workers; with ``validate``, the README's validate's phases (minutes). Each figure is
+repeated and reported as median [min, max]; the first, untimed run of each plant compiles the
+loop and samples the reference.
 """
 
 from __future__ import annotations
@@ -26,6 +28,11 @@ from fes_mujoco.sim.controller_registry import make_controller
 from fes_mujoco.studies.runner import RunSpec, execute
 
 PLANTS = ("replayed_grf", "contact", "biped")
+OTHER_CONTROLLERS = ("pid",)  # timed in the compiled loop beside afsmc on each plant
+SETUP_LIMIT_MS = 5.0  # issue 25: a run's setup when the body changes
+SETUP_PATIENTS = 20  # patients whose runs time the setup, the body changing
+LOOP_LIMIT_RATIO = 1.5  # issue 25: a closed loop within this of bare compiled physics
+VALIDATE_LIMIT_S = {"warm": 90.0, "cold": 180.0}  # issue 25: the README's validate
 CONTROLLER_PLANT = "contact"  # the plant whose run's states time the controller step alone
 LOOPS = ("compiled", "python")
 COHORT_PATIENTS = 400  # patients of the cohort figure (fixed, afsmc, replayed_grf, 5 strides)
@@ -92,19 +99,41 @@ def controller_times(run, samples: int = 5000, use_jit: bool = True) -> np.ndarr
     return 1e6 * out
 
 
-def _timed_runs(plant: str, strides: int, repeats: int, compiled: bool, rrd: bool):
-    """(last run, µs per physics step of each run's loop, logging % of each)."""
+def _timed_runs(plant: str, strides: int, repeats: int, compiled: bool, rrd: bool,
+                controller: str = "afsmc", setups: list | None = None):
+    """(last run, µs per physics step of each run's loop, logging % of each); ``setups``: a
+    list given gets each run's setup, ms."""
     loops, logs, run = [], [], None
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
-            run = execute(RunSpec(plant=plant, strides=strides), compiled=compiled,
-                          rrd=Path(tmp) / "b.rrd" if rrd else None)
+            run = execute(RunSpec(controller=controller, plant=plant, strides=strides),
+                          compiled=compiled, rrd=Path(tmp) / "b.rrd" if rrd else None)
         timing = run.result["timing"]
         steps = len(run.trace.t) * run.plant.n_substeps
         loops.append(1e6 * timing["wall_s"] / steps)
+        if setups is not None:
+            setups.append(1e3 * timing["setup_s"])
         if rrd:
             logs.append(100 * timing["logging_s"] / timing["wall_s"])
     return run, loops, logs
+
+
+def setup_times(plant: str, patients: int = SETUP_PATIENTS, strides: int = 5,
+                controller: str = "afsmc") -> list[float]:
+    """ms of each run's setup (``execute``'s ``setup_s``) when the body changes every run, as
+    in a cohort: ``patients`` patients of the population on one template, after an untimed
+    first run (the loop compiled, the per-process caches filled)."""
+    from fes_mujoco.gait.template import load_template
+    from fes_mujoco.patient.population import sample_patients
+
+    template = load_template()
+    out = []
+    for i, p in enumerate(sample_patients(patients + 1, seed=1)):
+        run = execute(RunSpec(controller=controller, plant=plant, strides=strides,
+                              convergence=False), p.subject, template)
+        if i:
+            out.append(1e3 * run.result["timing"]["setup_s"])
+    return out
 
 
 def cohort_speed(patients: int = COHORT_PATIENTS, strides: int = 5, workers=(1, None),
@@ -140,7 +169,9 @@ def cohort_speed(patients: int = COHORT_PATIENTS, strides: int = 5, workers=(1, 
                  f"({r['command_runs_per_s']:.1f} for the whole command, {wall:.1f} s with "
                  f"{r['engine_start_s']:.1f} s of engine start); setup "
                  f"{100 * r['setup_share']:.0f} % of a run ({100 * r['setup_share_warm']:.0f} % "
-                 f"after the first), worker peak RSS {r['peak_rss_mb']:.0f} MB")
+                 f"after the first; {1e3 * r['mean_setup_s']:.1f} ms, loop "
+                 f"{1e3 * r['mean_loop_s']:.1f} ms a run), worker peak RSS "
+                 f"{r['peak_rss_mb']:.0f} MB")
     counts = sorted(out["by_workers"])
     if len(counts) > 1:
         one, most = out["by_workers"][counts[0]], out["by_workers"][counts[-1]]
@@ -151,19 +182,30 @@ def cohort_speed(patients: int = COHORT_PATIENTS, strides: int = 5, workers=(1, 
 
 
 def bench(strides: int = 5, repeats: int = 3, progress=print,
-          cohort_patients: int = COHORT_PATIENTS) -> dict:
+          cohort_patients: int = COHORT_PATIENTS, validate: bool = False) -> dict:
     doc = {"strides": strides, "repeats": repeats, "physics_dt": PHYSICS_DT,
            "control_dt": CONTROL_DT, "loop": compiled_step.REASON, "bare_us_per_step": None,
            "bare_us_per_step_by_plant": {}, "bare_compiled_us_per_step_by_plant": {},
            "closed_loop_us_per_step": {}, "python_loop_us_per_step": {}, "ratio_to_bare": {},
            "ratio_to_bare_compiled": {}, "realtime_factor": {}, "python_loop_realtime_factor": {},
            "bare_realtime_factor": {}, "logging_overhead_pct_by_plant": {}, "spread": {}}
+    doc.update(setup_ms_per_run={}, setup_ms_per_run_fresh={},
+               closed_loop_us_per_step_by_controller={})
     logging = []
     runs = {}
     for plant in PLANTS:
         _timed_runs(plant, 1, 1, True, True)  # compile, load caches, import rerun: untimed
-        run, loops, logs = _timed_runs(plant, strides, repeats, True, True)
+        setups: list[float] = []
+        run, loops, logs = _timed_runs(plant, strides, repeats, True, True, setups=setups)
         runs[plant] = run
+        by_controller = {"afsmc": statistics.median(loops)}
+        for name in OTHER_CONTROLLERS:
+            _timed_runs(plant, 1, 1, True, False, name)  # its kernel compiled: untimed
+            by_controller[name] = statistics.median(
+                _timed_runs(plant, strides, repeats, True, False, name, setups)[1])
+        doc["setup_ms_per_run_fresh"][plant] = _spread(setups)
+        doc["setup_ms_per_run"][plant] = _spread(setup_times(plant, strides=strides))
+        doc["closed_loop_us_per_step_by_controller"][plant] = by_controller
         _, py_loops, _ = _timed_runs(plant, strides, repeats, False, False)
         bares = bare_physics(run, repeats)
         bares_c = bare_physics(run, repeats, compiled=True)
@@ -195,6 +237,16 @@ def bench(strides: int = 5, repeats: int = 3, progress=print,
         py = statistics.median(py_loops)
         progress(f"  closed loop, python        {_fmt(spread['python_loop_us'])}   "
                  f"{dt_us / py:5.1f}x real time   {py / bare:4.2f}x bare")
+        if bares_c:
+            bare_c = statistics.median(bares_c)
+            for name, us in by_controller.items():
+                progress(f"  closed loop, {name:<6} compiled {us:6.2f}   "
+                         f"{us / bare_c:4.2f}x bare compiled (limit {LOOP_LIMIT_RATIO:g}x)")
+        progress(f"  setup per run, body changing {_fmt(doc['setup_ms_per_run'][plant])} ms "
+                 f"(limit {SETUP_LIMIT_MS:g} ms; {SETUP_PATIENTS} patients, one template)")
+        progress(f"  setup per run, fresh        {_fmt(doc['setup_ms_per_run_fresh'][plant])} ms "
+                 f"(a run's own subject file and template read; afsmc and "
+                 f"{', '.join(OTHER_CONTROLLERS)})")
         progress(f"  rerun logging               +{_fmt(spread['logging_pct'])} % of the loop")
     # SPEC 12's single figure: the paper's plant (replayed_grf); each plant's is beside it
     doc["bare_us_per_step"] = doc["bare_us_per_step_by_plant"]["replayed_grf"]
@@ -209,4 +261,33 @@ def bench(strides: int = 5, repeats: int = 3, progress=print,
              f"{doc['controller_plain_step_p99_us']:.1f})")
     if cohort_patients:
         doc["cohort"] = cohort_speed(cohort_patients, strides, progress=progress)
+    if validate:
+        doc["validate"] = validate_phases(progress=progress)
     return doc
+
+
+def validate_phases(progress=print, **kwargs) -> dict:
+    """The README's ``validate`` (every plant, recordings of seed 0; ``kwargs``: validate's
+    own, e.g. ``quick``) into a temporary folder: its phases' seconds and what its runs
+    spent, beside issue 25's limits for the whole command. Minutes: ``bench --validate``."""
+    from fes_mujoco.sim.plants import plant_names
+    from fes_mujoco.studies.validate import validate
+
+    timings: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        code, results = validate(list(plant_names(mujoco=True)), Path(tmp),
+                                 recordings=kwargs.pop("recordings", True),
+                                 workers=kwargs.pop("workers", None), command="bench",
+                                 timings=timings, **kwargs)
+        wall = time.perf_counter() - start
+    out = {"wall_s": wall, "exit_code": code, "runs": len(results), **timings}
+    limits = ", ".join(f"{v:g} s {k} cache" for k, v in VALIDATE_LIMIT_S.items())
+    progress(f"validate: {wall:.1f} s in all (limit {limits}), {len(results)} Table 1 runs")
+    for name, seconds in timings.get("phases_s", {}).items():
+        progress(f"  phase {name:<24} {seconds:7.1f} s")
+    parts = timings.get("runs_summed_s", {})
+    if parts:
+        progress("  the runs' time summed over them: " + ", ".join(
+            f"{k} {v:.1f} s" for k, v in parts.items()))
+    return out

@@ -90,6 +90,8 @@ class Progress:
         self.label = ""
         self.bar = None
         self._phase = None
+        self.phase_s: dict[str, float] = {}
+        """Each phase's seconds so far, by name (a phase opened twice: the sum)."""
 
     @property
     def total(self) -> float:
@@ -167,6 +169,7 @@ class Progress:
         if p["runs"]:
             self._finished_runs(self.run)  # the last run begun is done when its phase is
         elapsed = self.clock() - p["start"]
+        self.phase_s[p["name"]] = self.phase_s.get(p["name"], 0.0) + elapsed
         if self.lines:
             n = len(p["weights"])
             counted = f"{p['count']}/{n} {p['unit']} " if p["runs"] or n else ""

@@ -124,7 +124,7 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
              recordings: bool = False, resolve: bool = False, timeseries: bool = False,
              inputs: dict | None = None, max_memory_gb: float | None = None,
              workers: int | None = 0, scheduler: str | None = None,
-             foot=None) -> tuple[int, list[dict]]:
+             foot=None, timings: dict | None = None) -> tuple[int, list[dict]]:
     """Run everything over seeds 0..seeds-1 (SEEDS, or QUICK_SEEDS with ``quick``) into the
     output folder ``out`` (``io.OutputFolder``: locked, manifest ``run.json`` first and
     completed last, every file atomic); returns (exit code: 0 all checks pass, 1 some fail;
@@ -133,7 +133,9 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
     ``workers``, ``scheduler``: where the runs go (``engine.Engine``: 0 in this process,
     None one worker per core); the results are the same but for their timing. ``foot``: a
     saved foot and floor (``calibrate --out``) for the foot plants' runs in place of fitting
-    one."""
+    one. ``timings``: a dict given is filled with where the time went (``bench --validate``):
+    ``phases_s`` each phase's seconds, ``runs_summed_s`` the runs' setup, loops, convergence
+    companions and recordings summed over the runs (``runs_note``'s), written nowhere."""
     controllers = controller_names() if controllers is None else controllers
     template = template or load_template()
     strides = QUICK_STRIDES if quick else STRIDES
@@ -238,6 +240,12 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
             capacity_notes(subject, template, seeds, strides), points, claims))
         failed = [c for c in found if not c.passed]
         progress.close()
+        if timings is not None:
+            t = [r["timing"] for r in results]
+            timings.update(phases_s=dict(progress.phase_s), runs_summed_s={
+                "setup": sum(x["setup_s"] for x in t), "loops": sum(x["wall_s"] for x in t),
+                "companions": sum(x["convergence_run_s"] for x in t),
+                "recordings": sum(x.get("logging_s", 0.0) for x in t), "figures": figures_s})
         folder.exit_code = 1 if failed else 0
     return folder.exit_code, results
 
