@@ -291,3 +291,21 @@ def test_stance_priors_at_once_are_the_one_by_one_ones_bit_for_bit():
             one = [scenarios.body_load(plant, int(k)) for k in ks]
             assert repr(force.tolist()) == repr([list(f) for f, _ in one])
             assert repr(point.tolist()) == repr([list(c) for _, c in one])
+
+
+def test_band_counts_are_the_full_comparisons():
+    """``calibration.band_counts`` (the level-pitch search's counts from the sorted samples)
+    equals counting over the whole (centres x samples) comparison, ties and edges too."""
+    from fes_mujoco.gait.calibration import FLAT_RAD, LEVEL_STEP_RAD, band_counts
+
+    rng = np.random.default_rng(3)
+    cases = [rng.normal(0.0, 0.2, 1500), np.round(rng.normal(0.0, 0.1, 800), 3),
+             np.repeat(rng.uniform(-0.3, 0.3, 40), 25), np.array([0.1]),
+             np.array([0.0, FLAT_RAD, -FLAT_RAD, 2 * FLAT_RAD, np.nextafter(FLAT_RAD, 1.0)])]
+    for p in cases:
+        centres = np.arange(p.min(), p.max() + LEVEL_STEP_RAD, LEVEL_STEP_RAD)
+        centres = np.concatenate([centres, p[:50], p[:50] + FLAT_RAD, p[:50] - FLAT_RAD])
+        full = (np.abs(p[None, :] - centres[:, None]) <= FLAT_RAD).sum(axis=1)
+        assert band_counts(p, centres, FLAT_RAD).tolist() == full.tolist()
+    with_nan = np.array([0.1, np.nan, 0.12])
+    assert band_counts(with_nan, np.array([0.1, 0.11]), 0.05).tolist() == [2, 2]

@@ -71,12 +71,12 @@ def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> 
     """{"subject": [{path, sha256}], "gait": [...], "model": [...]}: the files a run read (the
     shipped subject and template when none are given, and the MJCF model)."""
     from fes_mujoco.gait.template import TEMPLATE_FILE
-    from fes_mujoco.patient.model import models_dir
+    from fes_mujoco.patient.model import MODEL_FILES, models_dir
     from fes_mujoco.patient.subject import DEFAULT_SUBJECT_FILE
 
     model = models_dir()
     files = {"subject": [subject or DEFAULT_SUBJECT_FILE], "gait": list(gait or [TEMPLATE_FILE]),
-             "model": [model / "scene.xml", model / "leg.xml"]}
+             "model": [model / name for name in MODEL_FILES]}
     return {k: [{"path": str(Path(f).resolve()), "sha256": _input_sha256(Path(f))} for f in v]
             for k, v in files.items()}
 

@@ -262,8 +262,33 @@ def level_pitch(k: StrideKinematics) -> float:
     found to LEVEL_STEP_RAD (the mean of the centres that tie)."""
     p = k.pitch[k.stance]
     centres = np.arange(p.min(), p.max() + LEVEL_STEP_RAD, LEVEL_STEP_RAD)
-    counts = (np.abs(p[None, :] - centres[:, None]) <= FLAT_RAD).sum(axis=1)
+    counts = band_counts(p, centres, FLAT_RAD)
     return float(np.mean(centres[counts == counts.max()]))
+
+
+def band_counts(p: np.ndarray, centres: np.ndarray, half: float) -> np.ndarray:
+    """Per centre c, how many of ``p`` have ``abs(p - c) <= half`` (the floats as computed):
+    ``(np.abs(p[None, :] - centres[:, None]) <= half).sum(axis=1)`` without the
+    (centres x samples) array. p - c rounds monotonically in p, so over the sorted samples
+    the band is one run of indices; its ends, first found by bisection on c -+ half, are
+    moved until the computed test holds exactly there (the same counts)."""
+    if not (np.isfinite(p).all() and np.isfinite(centres).all()):
+        return (np.abs(p[None, :] - centres[:, None]) <= half).sum(axis=1)
+    sp, n = np.sort(p), len(p)
+
+    def first(below, start):
+        """Per centre, the first sorted index whose sample is not ``below`` it (monotone)."""
+        i = np.clip(start, 0, n)
+        while True:  # back while the one before is not below, on while this one is
+            back = (i > 0) & ~below(sp[np.maximum(i - 1, 0)], centres)
+            on = (i < n) & ~back & below(sp[np.minimum(i, n - 1)], centres)
+            if not (back.any() or on.any()):
+                return i
+            i = i - back + on
+
+    lo = first(lambda x, c: x - c < -half, np.searchsorted(sp, centres - half, "left"))
+    hi = first(lambda x, c: x - c <= half, np.searchsorted(sp, centres + half, "right"))
+    return hi - lo
 
 
 def phases(k: StrideKinematics, level: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -323,20 +348,9 @@ def _fit_circle(k: StrideKinematics, rolling: np.ndarray, flat: np.ndarray, floo
     the samples whose COP counts (None: all)."""
     c, s, w = np.cos(k.pitch), np.sin(k.pitch), k.grf_z
     wx = COP_WEIGHT * w / np.max(w)
-    rows, rhs, wts = [], [], []
-    for j in np.flatnonzero(rolling):  # unknowns: centre x, centre z, floor + radius
-        if cop_ok is None or cop_ok[j]:
-            rows.append((c[j], -s[j], 0.0))  # COP x - ankle x = centre's forward offset
-            rhs.append(k.cop_x[j] - k.ankle_x[j])
-            wts.append(wx[j])
-        rows.append((-s[j], -c[j], 1.0))  # floor + radius = ankle z + centre's height
-        rhs.append(k.ankle_z[j])
-        wts.append(1.0)
-    for j in np.flatnonzero(flat):
-        rows.append((-s[j], -c[j], 1.0))
-        rhs.append(k.ankle_z[j])
-        wts.append(1.0)
-    a, y, sw = np.array(rows), np.array(rhs), np.sqrt(np.array(wts))
+    # unknowns: centre x, centre z, floor + radius
+    a, y, wts = _contact_rows(k, c, s, wx, rolling, flat, cop_ok)
+    sw = np.sqrt(wts)
     if _rolls(k, rolling):
         (x, z, level), *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
         radius = level - floor
@@ -349,6 +363,29 @@ def _fit_circle(k: StrideKinematics, rolling: np.ndarray, flat: np.ndarray, floo
         z = float(floor - np.average(k.ankle_z[sel], weights=w[sel]) + radius)
     _check_radius(radius, name)
     return float(x), float(z), float(radius)
+
+
+def _contact_rows(k: StrideKinematics, c: np.ndarray, s: np.ndarray, wx: np.ndarray,
+                  rolling: np.ndarray, flat: np.ndarray, cop_ok: np.ndarray | None):
+    """(rows (m, 3), right-hand sides, weights) of one contact circle's least squares, in
+    this order: per rolling sample j (in order) its COP row (when ``cop_ok`` is None or
+    true at j: the COP ahead of the ankle is the centre's forward offset, ``(c, -s, 0)``,
+    weight ``wx``) then its height row (floor + radius = ankle z + the centre's height,
+    ``(-s, -c, 1)``, weight 1), then a height row per flat sample: what a loop appending
+    them one by one gives, the same floats (gathered, negated, subtracted element by
+    element)."""
+    jr, jf = np.flatnonzero(rolling), np.flatnonzero(flat)
+    m = len(jr)
+    cop = np.stack([c[jr], -s[jr], np.zeros(m)], axis=1)
+    height = np.stack([-s[jr], -c[jr], np.ones(m)], axis=1)
+    keep = np.stack([np.ones(m, dtype=bool) if cop_ok is None else cop_ok[jr],
+                     np.ones(m, dtype=bool)], axis=1)  # per sample: (COP row?, height row)
+    rows = np.stack([cop, height], axis=1)[keep]
+    rhs = np.stack([k.cop_x[jr] - k.ankle_x[jr], k.ankle_z[jr]], axis=1)[keep]
+    wts = np.stack([wx[jr], np.ones(m)], axis=1)[keep]
+    flat_rows = np.stack([-s[jf], -c[jf], np.ones(len(jf))], axis=1)
+    return (np.concatenate([rows, flat_rows]), np.concatenate([rhs, k.ankle_z[jf]]),
+            np.concatenate([wts, np.ones(len(jf))]))
 
 
 def _check_radius(radius: float, name: str) -> None:
@@ -365,24 +402,16 @@ def _fit_circles(k: StrideKinematics, loading: np.ndarray, heel_off: np.ndarray,
     squares."""
     c, s, w = np.cos(k.pitch), np.sin(k.pitch), k.grf_z
     wx = COP_WEIGHT * w / np.max(w)
-    rows, rhs, wts = [], [], []
-
-    def add(side, coef, offset, y, weight):
-        row = np.zeros(7)
-        row[3 * side: 3 * side + 3] = coef
-        row[6] = offset
-        rows.append(row)
+    blocks, rhs, wts = [], [], []
+    for side, rolling in ((0, loading), (1, heel_off)):  # each side's rows, as _fit_circle's
+        rows, y, weight = _contact_rows(k, c, s, wx, rolling, flat, cop_ok)
+        block = np.zeros((len(rows), 7))
+        block[:, 3 * side: 3 * side + 3] = rows
+        block[:, 6] = np.where(rows[:, 2] == 0.0, 1.0, 0.0)  # the offset: on the COP rows
+        blocks.append(block)
         rhs.append(y)
         wts.append(weight)
-
-    for side, rolling in ((0, loading), (1, heel_off)):
-        for j in np.flatnonzero(rolling):
-            if cop_ok[j]:
-                add(side, (c[j], -s[j], 0.0), 1.0, k.cop_x[j] - k.ankle_x[j], wx[j])
-            add(side, (-s[j], -c[j], 1.0), 0.0, k.ankle_z[j], 1.0)
-        for j in np.flatnonzero(flat):
-            add(side, (-s[j], -c[j], 1.0), 0.0, k.ankle_z[j], 1.0)
-    a, y, sw = np.array(rows), np.array(rhs), np.sqrt(np.array(wts))
+    a, y, sw = np.concatenate(blocks), np.concatenate(rhs), np.sqrt(np.concatenate(wts))
     sol, *_ = np.linalg.lstsq(a * sw[:, None], y * sw, rcond=None)
     circles = []
     for side, name in ((0, "heel"), (1, "toe")):

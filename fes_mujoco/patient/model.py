@@ -30,6 +30,7 @@ from fes_mujoco.patient.subject import (
 )
 
 SCENE_FILE = "scene.xml"  # the leg over a floor; includes leg.xml
+MODEL_FILES = (SCENE_FILE, "leg.xml")  # the files a model is read from
 ROOT_ARMATURE = 1.0e4  # kg, added inertia on an imposed pelvis slide (see README)
 STOP_SOLREF = (0.002, 1.0)  # joint stops: (time constant s, damping ratio), see README
 STOP_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)  # joint stops: MuJoCo impedance (dmin .. power)
@@ -382,8 +383,8 @@ def _scene_spec(root: str, ankle: AnkleConfig) -> mujoco.MjSpec:
     a copy 0.03 ms), the sizes and masses then written on the copy by ``build_spec``. The
     same model, byte for byte, as parsing and removing afresh (tests/test_model.py)."""
     folder = models_dir()
-    files = tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size)
-                  for f in sorted(folder.glob("*.xml")))
+    stats = [os.stat(folder / name) for name in MODEL_FILES]
+    files = tuple((s.st_ino, s.st_size, s.st_mtime_ns) for s in stats)
     key = (str(folder), files, _removed(root, ankle))
     base = _SCENES.get(key)
     if base is None:
