@@ -104,8 +104,12 @@ class Pid:
     def kernel(self, times) -> Kernel:
         """The arrays a compiled loop steps this PID on (``layout.Kernel``), the feed-forward
         tabulated at each control step's time ``times`` (s), as ``step`` would evaluate it."""
-        table = np.array([self._feedforward(float(t)) for t in times], dtype=float).reshape(
-            len(times), 2)
+        many = getattr(self.feedforward, "many", None)  # the nominal model's, at once
+        if many is not None and len(times) and min(times) >= 0.0:
+            table = np.ascontiguousarray(many(times), dtype=float).reshape(len(times), 2)
+        else:
+            table = np.array([self._feedforward(float(t)) for t in times],
+                             dtype=float).reshape(len(times), 2)
         return Kernel(PID, self._p, self._state, table, np.zeros((1, 1)),
                       np.zeros((2, 1, 1)), np.zeros(1), self._out)
 

@@ -309,3 +309,38 @@ def test_band_counts_are_the_full_comparisons():
         assert band_counts(p, centres, FLAT_RAD).tolist() == full.tolist()
     with_nan = np.array([0.1, np.nan, 0.12])
     assert band_counts(with_nan, np.array([0.1, 0.11]), 0.05).tolist() == [2, 2]
+
+
+def test_required_activation_and_feedforward_at_once_are_the_scalar_ones():
+    """The nominal model's required activation over a stride and its feed-forward's table
+    (``along``'s ``many``, what the PID's kernel tabulates) at once equal the scalar loops'
+    floats exactly, on several bodies and on the nominal model's segments and muscles."""
+    from fes_mujoco.patient.muscles import passive_resistance
+    from fes_mujoco.sim import nominal
+
+    def one_by_one(plant, geometry=None, params=None):
+        idx, tau = scenarios.reference_torques(plant, 5, geometry)
+        p, r = params or plant.muscles.params, plant.ref
+        out = np.zeros((len(idx), 4))
+        for row, k in enumerate(idx):
+            for j, (jm, x, xd) in enumerate(((p.knee, r.knee[k], r.knee_d[k]),
+                                             (p.hip, r.hip[k], r.hip_d[k]))):
+                active = tau[row, j] + passive_resistance(jm, x, xd)
+                flexor, extensor = scenarios._capacity(jm, x, xd)
+                cap, col = (flexor, 2 * j) if active >= 0 else (extensor, 2 * j + 1)
+                out[row, col] = abs(active) / cap if cap > 0 else np.inf
+        return out
+
+    template = load_template()
+    for person in sample_patients(8, 21):
+        plant = make_plant("replayed_grf", person.subject, template)
+        assert (scenarios.required_activation(plant).tobytes()
+                == one_by_one(plant).tobytes())
+        _, geometry, params = nominal._nominal(plant)
+        assert (scenarios.required_activation(plant, geometry, params).tobytes()
+                == one_by_one(plant, geometry, params).tobytes())
+        model = nominal.nominal_model(plant)
+        times = (np.arange(7000) * plant.n_substeps * plant.dt).tolist() + [0.0, 1e-9, 2.6]
+        for f in (model.feedforward, model.torque):
+            at_once = f.many(times)
+            assert at_once.tobytes() == np.array([f(t) for t in times]).tobytes()

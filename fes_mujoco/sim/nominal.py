@@ -305,11 +305,14 @@ def nominal_model(plant: Plant) -> NominalModel:
     period = plant.ref.stride_steps * plant.dt
 
     def along(values):
-        """t -> values linearly interpolated, periodic (plain floats: a step's cost)."""
-        rows = [tuple(float(v) for v in r) for r in values]
+        """t -> values linearly interpolated, periodic (plain floats: a step's cost); its
+        ``many`` the same at an array of times at once (the same floats: each operation
+        element by element)."""
+        rows = [tuple(r) for r in np.asarray(values, dtype=float).tolist()]
         rows.append(rows[0])  # the stride closes on its first sample
         last = len(rows) - 2
         tail = period - last * h  # the closing interval may be shorter than h
+        table = np.array(rows)
 
         def at(time: float) -> tuple[float, float]:
             x = time % period
@@ -318,6 +321,16 @@ def nominal_model(plant: Plant) -> NominalModel:
             a, b = rows[i], rows[i + 1]
             return (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]))
 
+        def many(times) -> np.ndarray:
+            """(n, 2) ``at`` at each of ``times`` (s, >= 0)."""
+            x = np.mod(np.asarray(times, dtype=float), period)
+            i = (x / h).astype(np.int64)  # int(): toward zero, x >= 0
+            i = np.where(last < i, last, i)
+            w = (x - i * h) / np.where(i < last, h, tail)
+            a, b = table[i], table[i + 1]
+            return a + w[:, None] * (b - a)
+
+        at.many = many
         return at
 
     g = input_gain_prior(plant)

@@ -300,15 +300,41 @@ def required_activation(plant: Plant, geometry=None, params: MuscleParameters | 
     caller has it already)."""
     idx, tau = torques if torques is not None else reference_torques(plant, every, geometry)
     p, r = params or plant.muscles.params, plant.ref
+    idx = np.asarray(idx, dtype=np.intp)
     out = np.zeros((len(idx), 4))
-    for row, k in enumerate(idx):
-        for j, (jm, x, xd) in enumerate(((p.knee, r.knee[k], r.knee_d[k]),
-                                         (p.hip, r.hip[k], r.hip_d[k]))):
-            active = tau[row, j] + passive_resistance(jm, x, xd)
-            flexor, extensor = _capacity(jm, x, xd)
-            cap, col = (flexor, 2 * j) if active >= 0 else (extensor, 2 * j + 1)
-            out[row, col] = abs(active) / cap if cap > 0 else np.inf
+    if not len(idx):
+        return out
+    r.ensure(int(idx.max()))
+    table = r.matrix()
+    # every sample at once: _capacity's and passive_resistance's operations element by element
+    # (numpy's exp is libm's, as math.exp), the same floats as sample by sample
+    for j, (jm, name) in enumerate(((p.knee, "knee"), (p.hip, "hip"))):
+        x, xd = table[r.FIELDS.index(name), idx], table[r.FIELDS.index(name + "_d"), idx]
+        d1, d2, d3, d4, d5, d6 = jm.d
+        active = tau[:, j] + (d1 * (x - jm.x0) + d2 * xd + d3 * np.exp(d4 * x)
+                              - d5 * np.exp(d6 * x))
+        flexor, extensor = _capacities(jm, x, xd)
+        pos = active >= 0
+        cap = np.where(pos, flexor, extensor)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(cap > 0, np.abs(active) / cap, np.inf)
+        out[pos, 2 * j] = share[pos]
+        out[~pos, 2 * j + 1] = share[~pos]
     return out
+
+
+def _capacities(jm, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_capacity`` at arrays of angles and velocities: torque_angle's clamp (``max(0.0,
+    v)``: v where v > 0, else 0.0) and torque_velocity_*'s branches as ``where``s, in their
+    order; the same floats."""
+    def angle(c):
+        v = c[0] * x * x + c[1] * x + c[2]
+        return np.where(v > 0.0, v, 0.0)
+
+    b1, b2, b3, b4 = jm.b
+    flexor = np.where(xd < (1.0 - b1) / b2, b1, np.where(xd < 1.0 / b2, 1.0 - b2 * xd, 0.0))
+    extensor = np.where(xd < -1.0 / b3, 0.0, np.where(xd < (b4 - 1.0) / b3, 1.0 + b3 * xd, b4))
+    return angle(jm.flexor_c) * flexor, angle(jm.extensor_c) * extensor
 
 
 def control_times(plant: Plant, n: int) -> np.ndarray:
