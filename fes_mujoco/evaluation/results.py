@@ -77,22 +77,22 @@ def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> 
     model = models_dir()
     files = {"subject": [subject or DEFAULT_SUBJECT_FILE], "gait": list(gait or [TEMPLATE_FILE]),
              "model": [model / name for name in MODEL_FILES]}
-    return {k: [{"path": str(Path(f).resolve()), "sha256": _input_sha256(Path(f))} for f in v]
-            for k, v in files.items()}
+    return {k: [_input_entry(Path(f)) for f in v] for k, v in files.items()}
 
 
-_DIGESTS: dict = {}  # (path, device, inode, size, mtime ns) -> sha256 of an input file
+_DIGESTS: dict = {}  # (path, device, inode, size, mtime ns) -> (resolved path, sha256)
 
 
-def _input_sha256(path: Path) -> str:
-    """``sha256_file(path)``, read once per process while the file stays the same file of the
-    same size and modification time (every run's provenance names the model's files)."""
+def _input_entry(path: Path) -> dict:
+    """{"path": the path resolved, "sha256": ``sha256_file``'s}, found once per process while
+    the path names the same file of the same size and modification time (every run's
+    provenance names the model's files)."""
     st = path.stat()
     key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-    digest = _DIGESTS.get(key)
-    if digest is None:
-        digest = _DIGESTS[key] = sha256_file(path)
-    return digest
+    known = _DIGESTS.get(key)
+    if known is None:
+        known = _DIGESTS[key] = (str(path.resolve()), sha256_file(path))
+    return {"path": known[0], "sha256": known[1]}
 
 
 def provenance(inputs: dict | None = None) -> dict:
