@@ -63,6 +63,13 @@ def _result(future):
             "cohort run again resumes from the batches it has written") from None
 
 
+def _release(futures: list, i: int) -> None:
+    """Let go of future i once its value is taken: the worker holding the value frees it
+    (kept, a long cohort's workers grew by every batch's table)."""
+    future, futures[i] = futures[i], None
+    future.release()
+
+
 class _workers_ignore_sigint:
     """SIGINT ignored while the local workers start: they inherit it, so Ctrl-C (sent to the
     whole process group by a terminal) reaches only the command, which closes the cluster,
@@ -175,8 +182,9 @@ class Engine:
             return
         futures = self.submit_all(fn, items, *args, progress=None, **kwargs)
         try:
-            for i, future in enumerate(futures):
-                value = _result(future)
+            for i in range(len(futures)):
+                value = _result(futures[i])
+                _release(futures, i)
                 if progress is not None:
                     progress.finished(labels[i])
                 yield value
@@ -195,7 +203,11 @@ class Engine:
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for future in as_completed(futures):
-                yield index[future.key], _result(future)
+                i = index[future.key]
+                value = _result(future)
+                del future
+                _release(futures, i)
+                yield i, value
         finally:
             self._cancel(futures)
 
@@ -204,6 +216,6 @@ class Engine:
         if self.client is None:  # closed already: the cluster took them with it
             return
         try:
-            self.client.cancel([f for f in futures if not f.done()])
+            self.client.cancel([f for f in futures if f is not None and not f.done()])
         except Exception:  # noqa: BLE001 - the client is going away with the error raised
             pass
