@@ -221,11 +221,23 @@ class Afsmc:
         from . import _jit
 
         part, c = self.basis.partition, self.config
+        made = getattr(self, "_made_for", None)
+        fn = _jit.kernel() if self.use_jit else None
+        if made is not None and made[0] is part and made[1] is c and made[2] is fn:
+            # the same partition and configuration as the last reset's: its packed arrays
+            # and its kernel (compiled then) hold; the state starts afresh
+            if self._kernel is not None:
+                self._prev = np.zeros(AFSMC_PREV.width)
+                self._psi = np.empty(self.n_rules)
+                self._out = np.empty(AFSMC_OUT.width)
+            return
+        self._made_for = None
         counts = {len(x) for x in part.centres}
-        self._kernel = _jit.kernel() if (self.use_jit and len(counts) == 1) else None
+        self._kernel = fn if len(counts) == 1 else None
         self.step_kind = "reference (numpy)"
         """Which step this controller runs: "compiled (numba ...)" or "reference (numpy)"."""
         if self._kernel is None:
+            self._made_for = (part, c, fn)
             return
         self._basis = np.array([part.centres, 0.5 / np.array(part.widths, dtype=float) ** 2],
                                dtype=float)
@@ -253,8 +265,10 @@ class Afsmc:
             # this controller only: the kernel stays on for the rest of the process
             self.step_kind = f"reference (numpy; compiled step failed: {type(exc).__name__})"
             self._kernel = None
+            self._made_for = (part, c, fn)
             return
         self.step_kind = f"compiled ({_jit.reason()})"
+        self._made_for = (part, c, fn)
 
     def kernel(self, times=None) -> Kernel | None:
         """The arrays a compiled loop steps this controller on (``layout.Kernel``), updated in

@@ -344,3 +344,22 @@ def test_required_activation_and_feedforward_at_once_are_the_scalar_ones():
         for f in (model.feedforward, model.torque):
             at_once = f.many(times)
             assert at_once.tobytes() == np.array([f(t) for t in times]).tobytes()
+
+
+def test_afsmc_reset_keeps_its_packed_arrays_and_starts_its_state_afresh():
+    """A reset with the same partition and configuration keeps the packed parameters and
+    skips the kernel's warm call; the state is new, and the steps after it are those of a
+    fresh controller."""
+    from fes_mujoco.sim.controller_registry import make_controller
+
+    plant = make_plant("replayed_grf")
+    fresh, reused = make_controller("afsmc", plant), make_controller("afsmc", plant)
+    p = getattr(reused, "_p", None)
+    x, ref = (0.1, 0.0, 0.2, 0.0), ((0.12, 0.21), (0.0, 0.0), (0.0, 0.0))
+    for i in range(5):
+        reused.step(0.001 * i, x, ref)
+    reused.reset()
+    assert getattr(reused, "_p", None) is p  # kept (None without the compiled step)
+    for i in range(5):
+        assert fresh.step(0.001 * i, x, ref) == reused.step(0.001 * i, x, ref)
+    assert reused.state.theta_g.tobytes() == fresh.state.theta_g.tobytes()
