@@ -838,18 +838,25 @@ class ContactPlant(MujocoPlant):
                              expected="an ankle channel (ankle_angle_deg or ankle_angle_r), "
                              "or another ankle (servo, afo, locked)")
         r.ensure(n)
-        fz = np.asarray(r.grf_z[:n])
+        table = r.matrix()  # the fields' floats (their lists'), no list made
+
+        def row(name):
+            return table[r.FIELDS.index(name), :n]
+
+        fz = row("grf_z")
         stance = self.template.stance(np.arange(n) * self.dt) & (fz >= STANCE_THRESHOLD_N)
-        return quasi_stiffness(np.asarray(r.ankle[:n]), np.asarray(r.ankle_moment[:n]), stance)
+        return quasi_stiffness(row("ankle"), row("ankle_moment"), stance)
 
     def _set_root(self) -> None:
-        d, r = self.data, self.ref
-        d.qpos[self._x] = r.hip_x[0] - self._pelvis0[0]
-        d.qpos[self._z] = r.hip_z[0] - self._pelvis0[2]
-        d.qvel[self._vx] = r.hip_vx[0]
-        d.qvel[self._vz] = r.hip_vz[0]
+        d = self.data
+        hip_x, hip_z, hip_vx, hip_vz, ankle, ankle_d = self.ref.values(
+            0, ("hip_x", "hip_z", "hip_vx", "hip_vz", "ankle", "ankle_d"))
+        d.qpos[self._x] = hip_x - self._pelvis0[0]
+        d.qpos[self._z] = hip_z - self._pelvis0[2]
+        d.qvel[self._vx] = hip_vx
+        d.qvel[self._vz] = hip_vz
         if self._qa >= 0:
-            d.qpos[self._qa], d.qvel[self._va] = r.ankle[0], r.ankle_d[0]
+            d.qpos[self._qa], d.qvel[self._va] = ankle, ankle_d
         if not self.imposed_z:
             # start touching, not inside, the floor: a recorded posture can put the heel or
             # toe a little below it (SPEC 4.3), and the compliant support may rise
