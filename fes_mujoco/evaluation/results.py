@@ -71,14 +71,28 @@ def input_files(subject: Path | None = None, gait: list[Path] | None = None) -> 
     """{"subject": [{path, sha256}], "gait": [...], "model": [...]}: the files a run read (the
     shipped subject and template when none are given, and the MJCF model)."""
     from fes_mujoco.gait.template import TEMPLATE_FILE
-    from fes_mujoco.patient.model import models_dir
+    from fes_mujoco.patient.model import MODEL_FILES, models_dir
     from fes_mujoco.patient.subject import DEFAULT_SUBJECT_FILE
 
     model = models_dir()
     files = {"subject": [subject or DEFAULT_SUBJECT_FILE], "gait": list(gait or [TEMPLATE_FILE]),
-             "model": [model / "scene.xml", model / "leg.xml"]}
-    return {k: [{"path": str(Path(f).resolve()), "sha256": sha256_file(f)} for f in v]
-            for k, v in files.items()}
+             "model": [model / name for name in MODEL_FILES]}
+    return {k: [_input_entry(Path(f)) for f in v] for k, v in files.items()}
+
+
+_DIGESTS: dict = {}  # (path, device, inode, size, mtime ns) -> (resolved path, sha256)
+
+
+def _input_entry(path: Path) -> dict:
+    """{"path": the path resolved, "sha256": ``sha256_file``'s}, found once per process while
+    the path names the same file of the same size and modification time (every run's
+    provenance names the model's files)."""
+    st = path.stat()
+    key = (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    known = _DIGESTS.get(key)
+    if known is None:
+        known = _DIGESTS[key] = (str(path.resolve()), sha256_file(path))
+    return {"path": known[0], "sha256": known[1]}
 
 
 def provenance(inputs: dict | None = None) -> dict:

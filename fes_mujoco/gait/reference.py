@@ -2,7 +2,8 @@
 
 Everything a plant or a controller reads per step (desired joint angles with analytic velocity
 and acceleration, the hip path, the recorded GRF and COP) is evaluated from the template in
-vectorised blocks and kept as Python lists, so a step reads floats, not numpy scalars.
+vectorised blocks and kept as one array (``ReferenceTable.matrix``, what compiled code reads) and,
+for each field read by name, a Python list, so a step reads floats, not numpy scalars.
 """
 
 from __future__ import annotations
@@ -88,10 +89,19 @@ class ReferenceTable:
         self.has_ankle = "ankle" + side in template.channels
         self._ankle_held = subject.orthosis_angle_rad
         self.n = 0
-        for name in self.FIELDS:
-            setattr(self, name, [])
         self._blocks: list[np.ndarray] = []
         self._matrix = np.empty((len(self.FIELDS), 0))
+
+    def __getattr__(self, name: str) -> list:
+        """A field's list (``ref.knee``: every index so far, plain floats), made the first
+        time it is read: the compiled loop reads ``matrix`` alone, so a run converts only the
+        fields something reads one by one (the same floats: the matrix's); ``extend_with``
+        grows it in place from then on."""
+        if name not in FIELDS or "_blocks" not in self.__dict__:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        values = self.matrix()[FIELDS.index(name)].tolist()
+        self.__dict__[name] = values
+        return values
 
     @property
     def stride_steps(self) -> int:
@@ -108,17 +118,31 @@ class ReferenceTable:
         self.n += block
 
     def extend_with(self, values: dict) -> None:
+        made = self.__dict__
         for name in self.FIELDS:
-            getattr(self, name).extend(values[name].tolist())
+            if name in made:  # a list read already grows with the table
+                made[name].extend(values[name].tolist())
         self._blocks.append(np.array([values[name] for name in self.FIELDS], dtype=float))
 
     def matrix(self) -> np.ndarray:
         """(len(FIELDS), n) every field at every index so far, FIELDS order (for compiled
         code; the same floats as the lists)."""
         if self._matrix.shape[1] != self.n:
-            self._matrix = np.concatenate(self._blocks, axis=1)
+            blocks = self._blocks
+            self._matrix = blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=1)
             self._blocks = [self._matrix]
         return self._matrix
+
+    def values(self, k: int, names) -> tuple[float, ...]:
+        """The fields ``names`` at index k, plain floats: from their lists where something
+        read them already, else from the matrix (the same floats), so that reading one index
+        converts no field to a list."""
+        self.ensure(k)
+        made = self.__dict__
+        if all(name in made for name in names):
+            return tuple(made[name][k] for name in names)
+        m = self.matrix()
+        return tuple(float(m[FIELDS.index(name), k]) for name in names)
 
     def sample(self, t) -> dict:
         """Every field at times t (s), as arrays: the template's channels (``template_values``,

@@ -36,12 +36,13 @@ from dataclasses import replace
 import numpy as np
 
 from fes_mujoco.gait.readers import STANCE_THRESHOLD_N
+from fes_mujoco.gait.reference import R_GRF_Z, R_HIP, R_HIP_D, R_KNEE, R_KNEE_D
 from fes_mujoco.patient import dynamics
 from fes_mujoco.patient.model import leg_geometry
 from fes_mujoco.patient.muscles import TAU_ACT, TAU_DEACT, muscle_parameters, torque_angle
 from fes_mujoco.patient.subject import Subject
 from fes_mujoco.sim.plants import Plant
-from fes_mujoco.sim.scenarios import reference_load, reference_torques, required_activation
+from fes_mujoco.sim.scenarios import reference_loads, reference_torques, required_activation
 from fes_mujoco_controllers.afsmc import AfsmcConfig
 from fes_mujoco_controllers.fuzzy import FuzzyPartition
 from fes_mujoco_controllers.pid import PidConfig
@@ -95,6 +96,17 @@ def _strength(p, qk: float, qh: float) -> np.ndarray:
                     for j, x in ((p.knee, qk), (p.hip, qh))])
 
 
+def _strengths(p, qk: np.ndarray, qh: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) ``_strength(p, qk[i], qh[i])`` at n samples at once (``torque_angle``'s
+    polynomial and its clamp at zero, element by element: the same floats)."""
+    out = np.zeros((len(qk), 2, 2))
+    for i, (j, x) in enumerate(((p.knee, qk), (p.hip, qh))):
+        fl, ex = (c[0] * x * x + c[1] * x + c[2] for c in (j.flexor_c, j.extensor_c))
+        # max(0.0, v) as torque_angle takes it: v where v > 0, else 0.0 (nan too)
+        out[:, i, i] = 0.5 * (np.where(fl > 0.0, fl, 0.0) + np.where(ex > 0.0, ex, 0.0))
+    return out
+
+
 def _nominal(plant: Plant):
     """(subject, geometry, muscle parameters) of the plant's nominal anthropometric model:
     the subject's height and mass with Winter's fractions and SPEC 3.1's literature muscles."""
@@ -115,11 +127,16 @@ def input_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     averaged over one reference stride, on the nominal anthropometric model."""
     _, geometry, p = _nominal(plant)
     ref, n = _stride(plant)
-    g = np.zeros((2, 2))
     idx = np.linspace(0, n - 1, samples).astype(int)
-    for k in idx:
-        qk, qh = ref.knee[k], ref.hip[k]
-        g += np.linalg.solve(dynamics.mass_matrix(geometry, (qk, qh)), _strength(p, qk, qh))
+    table = ref.matrix()
+    qk, qh = table[R_KNEE, idx], table[R_HIP, idx]
+    # every sample's solve at once (LAPACK's, per sample: the same floats as one at a time),
+    # summed in the samples' order as before
+    gains = np.linalg.solve(dynamics.mass_matrices(geometry, np.stack([qk, qh], axis=1)),
+                            _strengths(p, qk, qh))
+    g = np.zeros((2, 2))
+    for x in gains:
+        g += x
     return g / len(idx)
 
 
@@ -149,6 +166,34 @@ def closed_chain_gain(geometry, body_mass: float, q, contact, strength) -> np.nd
     return (p @ mi @ bmat)[1:, :]
 
 
+def closed_chain_gains(geometry, body_mass: float, q: np.ndarray, contact: np.ndarray,
+                       strength: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) ``closed_chain_gain`` at n samples at once (q, contact (n, 2), strength
+    (n, 2, 2)): the same operations element by element and the same LAPACK and BLAS calls per
+    sample (numpy's stacked inv, solve and matmul), the same floats."""
+    n = len(q)
+    qk, qh = q[:, 0], q[:, 1]
+    a, b = qh, qh - qk
+    g = geometry
+    m = np.zeros((n, 3, 3))
+    m[:, 0, 0] = body_mass
+    m[:, 0, 1] = m[:, 1, 0] = -g.shank_mass * g.shank_com * np.sin(b)
+    m[:, 0, 2] = m[:, 2, 0] = (g.thigh_mass * g.thigh_com + g.shank_mass * g.thigh_length
+                               ) * np.sin(a) + g.shank_mass * g.shank_com * np.sin(b)
+    m[:, 1:, 1:] = dynamics.mass_matrices(g, q)
+    kx, kz = g.thigh_length * np.sin(a), g.thigh_length * -np.cos(a)
+    cx, cz = contact[:, 0], contact[:, 1]
+    j = np.zeros((n, 2, 3))
+    j[:, 0, 1], j[:, 0, 2] = cz - kz, -cz
+    j[:, 1, 0], j[:, 1, 1], j[:, 1, 2] = 1.0, -(cx - kx), cx
+    mi = np.linalg.inv(m)
+    jt = np.swapaxes(j, 1, 2)
+    p = np.eye(3) - mi @ jt @ np.linalg.solve(j @ mi @ jt, j)
+    bmat = np.zeros((n, 3, 2))
+    bmat[:, 1:, :] = strength
+    return (p @ mi @ bmat)[:, 1:, :]
+
+
 def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     """The closed-chain G averaged over the reference's stance, on the nominal
     anthropometric model: the foot pinned at the recording's COP (on a plant whose loads come
@@ -156,21 +201,23 @@ def stance_gain_prior(plant: Plant, samples: int = 100) -> np.ndarray:
     below the nominal ankle (nothing of the plant's own foot or floor)."""
     nominal, geometry, p = _nominal(plant)
     ref, n = _stride(plant)
-    g, count = np.zeros((2, 2)), 0
-    for k in np.linspace(0, n - 1, samples).astype(int):
-        (_, fz), (cop, _) = reference_load(plant, int(k), geometry)
-        if fz < STANCE_THRESHOLD_N:
-            continue
-        qk, qh = ref.knee[k], ref.hip[k]
-        b = qh - qk
-        ankle_z = -geometry.thigh_length * np.cos(qh) - geometry.shank_length * np.cos(b)
-        contact = (cop, ankle_z - geometry.ankle_height)
-        g += closed_chain_gain(geometry, nominal.mass_kg, (qk, qh), contact,
-                               _strength(p, qk, qh))
-        count += 1
-    if not count:
+    ks = np.linspace(0, n - 1, samples).astype(int)
+    force, point = reference_loads(plant, ks, geometry)
+    stance = ~(force[:, 1] < STANCE_THRESHOLD_N)  # the samples a foot is loaded in
+    ks, cop = ks[stance], point[stance, 0]
+    if not len(ks):
         raise ValueError("the reference has no stance to put a foot on the floor in")
-    return g / count
+    table = ref.matrix()
+    qk, qh = table[R_KNEE, ks], table[R_HIP, ks]
+    b = qh - qk
+    ankle_z = -geometry.thigh_length * np.cos(qh) - geometry.shank_length * np.cos(b)
+    contact = np.stack([cop, ankle_z - geometry.ankle_height], axis=1)
+    gains = closed_chain_gains(geometry, nominal.mass_kg, np.stack([qk, qh], axis=1),
+                               contact, _strengths(p, qk, qh))
+    g = np.zeros((2, 2))
+    for x in gains:  # summed in the samples' order
+        g += x
+    return g / len(ks)
 
 
 def stance_load(plant: Plant) -> float:
@@ -181,10 +228,10 @@ def stance_load(plant: Plant) -> float:
     ref, n = _stride(plant)
     if plant.body_loads:
         _, geometry, _ = _nominal(plant)
-        fz = [reference_load(plant, k, geometry)[0][1] for k in range(n)]
+        fz = reference_loads(plant, np.arange(n), geometry)[0][:, 1]
     else:
-        fz = ref.grf_z[:n]
-    loads = [f for f in fz if f >= STANCE_THRESHOLD_N]
+        fz = ref.matrix()[R_GRF_Z, :n]
+    loads = fz[fz >= STANCE_THRESHOLD_N]  # in order: the mean of the list the loop made
     return float(np.mean(loads)) / plant.subject.weight_n
 
 
@@ -206,9 +253,18 @@ def reference_partition(plant: Plant, n: int = MEMBERSHIPS,
                         margin: float = PARTITION_MARGIN) -> FuzzyPartition:
     """n memberships per state input spread over one stride's reference range plus a margin."""
     ref, k = _stride(plant)
-    cols = (ref.knee, ref.knee_d, ref.hip, ref.hip_d)
-    return FuzzyPartition.uniform([min(c[:k]) for c in cols], [max(c[:k]) for c in cols],
-                                  n, margin)
+    m = ref.matrix()
+    rows = [m[i, :k] for i in (R_KNEE, R_KNEE_D, R_HIP, R_HIP_D)]
+    return FuzzyPartition.uniform([_extreme(min, r) for r in rows],
+                                  [_extreme(max, r) for r in rows], n, margin)
+
+
+def _extreme(pick, row: np.ndarray) -> float:
+    """``pick(row.tolist())`` (min or max) from numpy's reduction: the same float, but where
+    the two could differ (a zero, whose sign Python takes from the first of them, or a nan,
+    which Python's comparisons skip) Python's on the list."""
+    x = float(row.min() if pick is min else row.max())
+    return x if x != 0.0 and x == x else pick(row.tolist())
 
 
 def paper_config(plant: Plant, g_prior_scale: float = 1.0) -> AfsmcConfig:
@@ -253,11 +309,14 @@ def nominal_model(plant: Plant) -> NominalModel:
     period = plant.ref.stride_steps * plant.dt
 
     def along(values):
-        """t -> values linearly interpolated, periodic (plain floats: a step's cost)."""
-        rows = [tuple(float(v) for v in r) for r in values]
+        """t -> values linearly interpolated, periodic (plain floats: a step's cost); its
+        ``many`` the same at an array of times at once (the same floats: each operation
+        element by element)."""
+        rows = [tuple(r) for r in np.asarray(values, dtype=float).tolist()]
         rows.append(rows[0])  # the stride closes on its first sample
         last = len(rows) - 2
         tail = period - last * h  # the closing interval may be shorter than h
+        table = np.array(rows)
 
         def at(time: float) -> tuple[float, float]:
             x = time % period
@@ -266,6 +325,16 @@ def nominal_model(plant: Plant) -> NominalModel:
             a, b = rows[i], rows[i + 1]
             return (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]))
 
+        def many(times) -> np.ndarray:
+            """(n, 2) ``at`` at each of ``times`` (s, >= 0)."""
+            x = np.mod(np.asarray(times, dtype=float), period)
+            i = (x / h).astype(np.int64)  # int(): toward zero, x >= 0
+            i = np.where(last < i, last, i)
+            w = (x - i * h) / np.where(i < last, h, tail)
+            a, b = table[i], table[i + 1]
+            return a + w[:, None] * (b - a)
+
+        at.many = many
         return at
 
     g = input_gain_prior(plant)

@@ -5,6 +5,7 @@ All randomness comes from one ``numpy.random.Generator`` seeded by the run's see
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, replace
@@ -129,6 +130,46 @@ def body_load(plant: Plant, k: int, geometry=None) -> tuple[tuple, tuple]:
     return (fx, fz), (x, -h)
 
 
+def body_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.ndarray]:
+    """((n, 2) (fx, fz) N, (n, 2) (x, z) m from the hip): ``body_load`` at each physics step
+    of ``ks`` at once, its operations element by element (numpy's sin is libm's, as
+    ``math.sin``; ``min(v, 1.0)`` is ``where(1.0 < v, 1.0, v)``), the same floats."""
+    r, g, tpl = plant.ref, geometry or plant.geometry, plant.template
+    ks = np.asarray(ks, dtype=np.int64)
+    r.ensure(int(ks.max()) if len(ks) else 0)
+    table = r.matrix()
+    t = r.t0 + ks * r.dt
+    beta = getattr(plant, "body_weight_support", 0.0)
+    fz = body_share(tpl, t) * (1.0 - beta) * plant.subject.mass_kg * GRAVITY
+    qk, qh = table[r.FIELDS.index("knee"), ks], table[r.FIELDS.index("hip"), ks]
+    ankle_x = g.thigh_length * np.sin(qh) + g.shank_length * np.sin(qh - qk)
+    p = np.mod(t, tpl.stride_time) / tpl.stride_time
+    roll = p / tpl.toe_off_phase
+    roll = np.where(1.0 < roll, 1.0, roll)
+    x = ankle_x - g.heel + (g.heel + g.toe) * roll
+    h = table[r.FIELDS.index("hip_z"), ks]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fx = np.where(h > 0, -fz * x / h, 0.0)
+    return np.stack([fx, fz], axis=1), np.stack([x, -h], axis=1)
+
+
+def reference_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.ndarray]:
+    """((n, 2) (fx, fz) N, (n, 2) (x, z) m from the hip): ``reference_load`` at each physics
+    step of ``ks`` at once (the same floats)."""
+    if plant.body_loads:
+        return body_loads(plant, ks, geometry)
+    r = plant.ref
+    ks = np.asarray(ks, dtype=np.intp)
+    r.ensure(int(ks.max()) if len(ks) else 0)
+    table = r.matrix()
+
+    def row(name):
+        return table[r.FIELDS.index(name), ks]
+
+    return (np.stack([row("grf_x"), row("grf_z")], axis=1),
+            np.stack([row("cop_rel"), -row("hip_z")], axis=1))
+
+
 def reference_load(plant: Plant, k: int, geometry=None) -> tuple[tuple, tuple]:
     """((fx, fz) N, (x, z) m from the hip) of the load on the foot that the reference's
     inverse dynamics assumes at physics step k: the recorded GRF at the recorded COP, or on a
@@ -156,6 +197,26 @@ def inverse_dynamics(plant: Plant, k: int, geometry=None, load=None) -> np.ndarr
             - dynamics.force_torques(g, q, grf, cop))
 
 
+def inverse_dynamics_at(plant: Plant, ks, geometry=None) -> np.ndarray:
+    """(len(ks), 2) ``inverse_dynamics(plant, k, geometry)`` at each physics step k of ``ks``,
+    at once (``dynamics.inverse_dynamics_many``: the same floats, bit for bit); the loads
+    ``reference_loads``'."""
+    r = plant.ref
+    ks = np.asarray(ks, dtype=np.intp)
+    if not len(ks):
+        return np.zeros((0, 2))
+    r.ensure(int(ks.max()))
+    table = r.matrix()
+
+    def rows(*names):
+        return np.stack([table[r.FIELDS.index(name), ks] for name in names], axis=1)
+
+    force, point = reference_loads(plant, ks, geometry)
+    return dynamics.inverse_dynamics_many(
+        geometry or plant.geometry, rows("knee", "hip"), rows("knee_d", "hip_d"),
+        rows("knee_dd", "hip_dd"), rows("hip_ax", "hip_az"), force, point)
+
+
 def reference_torques(plant: Plant, every: int = 5, geometry=None,
                       ) -> tuple[np.ndarray, np.ndarray]:
     """(step indices, (n, 2) joint torques (knee, hip), N·m) over one stride from inverse
@@ -169,8 +230,7 @@ def reference_torques(plant: Plant, every: int = 5, geometry=None,
     idx = np.arange(0, n, every)
 
     def compute():
-        return np.array([inverse_dynamics(plant, int(k), geometry)
-                         for k in idx]).reshape(len(idx), 2)
+        return inverse_dynamics_at(plant, idx, geometry)
 
     if geometry is not None:
         return idx, compute()
@@ -240,20 +300,48 @@ def required_activation(plant: Plant, geometry=None, params: MuscleParameters | 
     caller has it already)."""
     idx, tau = torques if torques is not None else reference_torques(plant, every, geometry)
     p, r = params or plant.muscles.params, plant.ref
+    idx = np.asarray(idx, dtype=np.intp)
     out = np.zeros((len(idx), 4))
-    for row, k in enumerate(idx):
-        for j, (jm, x, xd) in enumerate(((p.knee, r.knee[k], r.knee_d[k]),
-                                         (p.hip, r.hip[k], r.hip_d[k]))):
-            active = tau[row, j] + passive_resistance(jm, x, xd)
-            flexor, extensor = _capacity(jm, x, xd)
-            cap, col = (flexor, 2 * j) if active >= 0 else (extensor, 2 * j + 1)
-            out[row, col] = abs(active) / cap if cap > 0 else np.inf
+    if not len(idx):
+        return out
+    r.ensure(int(idx.max()))
+    table = r.matrix()
+    # every sample at once: _capacity's and passive_resistance's operations element by element
+    # (numpy's exp is libm's, as math.exp), the same floats as sample by sample
+    for j, (jm, name) in enumerate(((p.knee, "knee"), (p.hip, "hip"))):
+        x, xd = table[r.FIELDS.index(name), idx], table[r.FIELDS.index(name + "_d"), idx]
+        d1, d2, d3, d4, d5, d6 = jm.d
+        active = tau[:, j] + (d1 * (x - jm.x0) + d2 * xd + d3 * np.exp(d4 * x)
+                              - d5 * np.exp(d6 * x))
+        flexor, extensor = _capacities(jm, x, xd)
+        pos = active >= 0
+        cap = np.where(pos, flexor, extensor)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(cap > 0, np.abs(active) / cap, np.inf)
+        out[pos, 2 * j] = share[pos]
+        out[~pos, 2 * j + 1] = share[~pos]
     return out
+
+
+def _capacities(jm, x: np.ndarray, xd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_capacity`` at arrays of angles and velocities: torque_angle's clamp (``max(0.0,
+    v)``: v where v > 0, else 0.0) and torque_velocity_*'s branches as ``where``s, in their
+    order; the same floats."""
+    def angle(c):
+        v = c[0] * x * x + c[1] * x + c[2]
+        return np.where(v > 0.0, v, 0.0)
+
+    b1, b2, b3, b4 = jm.b
+    flexor = np.where(xd < (1.0 - b1) / b2, b1, np.where(xd < 1.0 / b2, 1.0 - b2 * xd, 0.0))
+    extensor = np.where(xd < -1.0 / b3, 0.0, np.where(xd < (b4 - 1.0) / b3, 1.0 + b3 * xd, b4))
+    return angle(jm.flexor_c) * flexor, angle(jm.extensor_c) * extensor
 
 
 def control_times(plant: Plant, n: int) -> np.ndarray:
     """(n,) start time of each control step, s, as the plant keeps time (step index x dt)."""
-    return np.array([(i * plant.n_substeps) * plant.dt for i in range(n)])
+    # (i x substeps) x dt per step, at once: an int64 times a float is the int made a float
+    # times it, as in Python (exact below 2**53), so the same floats as one by one
+    return (np.arange(n, dtype=np.int64) * int(plant.n_substeps)) * float(plant.dt)
 
 
 def disturbance_windows(stride_time: float) -> tuple[tuple[float, float, float], ...]:
@@ -320,9 +408,10 @@ def window_demands(plant: Plant) -> list[WindowDemand]:
         out = []
         for sign, ks in windows:
             need, fl, ex = [], [], []
-            for k in ks:
+            hip = inverse_dynamics_at(plant, ks)[:, 1].tolist()
+            for k, tau in zip(ks, hip, strict=True):
                 x, xd = r.hip[k], r.hip_d[k]
-                need.append(inverse_dynamics(plant, k)[1] + passive_resistance(p, x, xd))
+                need.append(tau + passive_resistance(p, x, xd))
                 f, e = _capacity(p, x, xd)
                 fl.append(f)
                 ex.append(e)
@@ -399,6 +488,15 @@ def demand_along_run(plant: Plant, scenario: Scenario, every: int = 5,
     return float(100 * act / (4 * n)), (float(out[0] / n), float(out[1] / n))
 
 
+@functools.lru_cache(maxsize=8)
+def _noise_filter(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of the process noise's Butterworth low-pass at a control period ``dt`` (once per
+    process and period; read-only)."""
+    b, a = butter(NOISE_ORDER, NOISE_CUTOFF_HZ, fs=1.0 / dt)
+    b.flags.writeable = a.flags.writeable = False
+    return b, a
+
+
 def process_noise(rng: np.random.Generator, n: int, dt: float, peak: tuple[float, float],
                   level: str = "paper") -> tuple[np.ndarray, np.ndarray]:
     """((n, 2) process-noise torque (knee, hip), N·m; (2,) the white noise's SD, N·m): white
@@ -413,7 +511,7 @@ def process_noise(rng: np.random.Generator, n: int, dt: float, peak: tuple[float
         raise ValueError(f"unknown noise level {level!r}; expected one of "
                          f"{', '.join(NOISE_LEVELS)}")
     sigma = NOISE_FRACTION * np.asarray(peak, dtype=float)
-    b, a = butter(NOISE_ORDER, NOISE_CUTOFF_HZ, fs=1.0 / dt)
+    b, a = _noise_filter(dt)
     warmup = int(round(NOISE_WARMUP_S / dt))
     white = rng.standard_normal((n + warmup, 2))
     if level == "off":
