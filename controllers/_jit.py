@@ -271,8 +271,8 @@ def kernel():
             except ImportError:  # a broken install: the reference step runs
                 _REASON = "numba not installed"
             else:
-                from .afsmc import stimulator_output
                 from .allocation import box_allocation
+                from .stimulator import stimulator_output
 
                 jit = numba.njit(cache=True, fastmath=False)
                 box = jit(box_allocation)
@@ -292,8 +292,8 @@ def compiled_controller_step():
         import numba
 
         step = types.FunctionType(controller_step.__code__, globals(), "controller_step")
-        from .afsmc import stimulator_output
         from .allocation import box_allocation
+        from .stimulator import stimulator_output
 
         step.__qualname__ = "controller_step_" + _source_tag(_afsmc_step, pid_step,
                                                              box_allocation, stimulator_output)
@@ -308,6 +308,5 @@ def reason() -> str:
 
 
 box = None  # allocation.box_allocation compiled, once kernel() has built it
-_stimulator = None  # afsmc.stimulator_output compiled, likewise
-_stimulator = None  # afsmc.stimulator_output compiled, likewise
+_stimulator = None  # stimulator.stimulator_output compiled, likewise
 _afsmc = _pid = None  # the AFSMC and PID steps compiled, once kernel() has built them

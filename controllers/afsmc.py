@@ -24,6 +24,7 @@ import numpy as np
 from .allocation import box_allocation, reallocate
 from .fuzzy import FuzzyBasis, FuzzyPartition
 from .layout import AFSMC, AFSMC_OUT, AFSMC_P, AFSMC_PREV, Kernel
+from .stimulator import stimulator_output
 
 ALLOCATIONS = ("clip", "reallocate", "box")  # AfsmcConfig.allocation, in the compiled step's
 # order
@@ -106,10 +107,10 @@ class AfsmcConfig:
     stim_ramp_from: float = 0.0
     """The level of |u| (0-1) beyond which the ramp and the minimum burst act."""
     stim_min_burst_s: float = 0.0
-    """A burst that reached full scale (FULL_SCALE) stays beyond ``stim_ramp_from`` until
-    this long after it rose past it, s, so no full-scale pulse is shorter (SPEC 9's spike:
-    20 ms); 0 = none (the default). What the ramp and the burst change counts as
-    undelivered in the augmented error's anti-windup."""
+    """A burst that reached full scale (``stimulator.FULL_SCALE``) stays beyond
+    ``stim_ramp_from`` until this long after it rose past it, s, so no full-scale pulse is
+    shorter (SPEC 9's spike: 20 ms); 0 = none (the default). What the ramp and the burst
+    change counts as undelivered in the augmented error's anti-windup."""
     corrective_layer: bool = False
     """Scale the corrective control u_c (eq 23) by min(1, ||s|| / boundary_layer), so that it
     vanishes with s inside the boundary layer as the switching term does (eq 23 as written is
@@ -167,42 +168,6 @@ def regularised_inverse(g_hat: np.ndarray, eps0: float) -> tuple[np.ndarray, np.
     det = eps0 * eps0 + eps0 * float(np.sum(g_hat * g_hat)) + float(dg) ** 2
     inv = np.array([[a[1, 1], -a[0, 1]], [-a[1, 0], a[0, 0]]]) / det
     return g_hat.T @ inv, eps0 * inv
-
-
-FULL_SCALE = 0.99
-"""A stimulation at or above this is at full scale (SPEC 9's spike reaches it)."""
-HOLD_MARGIN = 1e-6
-"""A held burst sits this share above its band, so that it has not fallen back to it."""
-
-
-def stimulator_output(u: float, previous: float, since: float, full: float, up: float,
-                      band: float, hold: float) -> tuple[float, float, float]:
-    """(delivered command, since, full) of one joint after the stimulator: beyond ``band``
-    the command grows by at most ``up`` a step (falls as asked), and a burst beyond the band
-    that reached FULL_SCALE stays beyond it until ``hold`` steps after it began. ``previous``
-    is the last delivered command, ``since`` the steps it has been beyond the band on its
-    side, ``full`` 1.0 if that burst reached full scale. A NaN passes."""
-    if u != u:
-        return u, since, full
-    side = 0.0
-    if abs(previous) > band:
-        side = 1.0 if previous > 0.0 else -1.0
-    same = side != 0.0 and (u > 0.0) == (side > 0.0)
-    excess = min(max(abs(u) - band, 0.0), (abs(previous) - band if same else 0.0) + up)
-    d = math.copysign(band + excess, u) if excess > 0.0 else min(band, max(-band, u))
-    if side != 0.0 and full > 0.0 and since < hold and not (
-            (d > 0.0) == (side > 0.0) and abs(d) > band):
-        d = side * band * (1.0 + HOLD_MARGIN)  # a full-scale burst lasts its minimum
-    if abs(d) > band:
-        if side != 0.0 and (d > 0.0) == (side > 0.0):
-            since += 1.0
-        else:
-            since, full = 1.0, 0.0
-        if abs(d) >= FULL_SCALE:
-            full = 1.0
-    else:
-        since, full = 0.0, 0.0
-    return d, since, full
 
 
 def load_memberships(load: float, centres, width: float) -> list[float]:
@@ -426,11 +391,12 @@ class Afsmc:
         if c.stim_rate_limit is not None or c.stim_min_burst_s > 0.0:  # the stimulator
             if self._u_out is not None:
                 up = math.inf if c.stim_rate_limit is None else c.stim_rate_limit * c.control_dt
+                hold = _hold_steps(c)
                 out = []
                 for j in range(self.m):
                     d, since, full = stimulator_output(
                         float(u[j]), float(self._u_out[j]), *self._burst[j].tolist(), up,
-                        c.stim_ramp_from, _hold_steps(c))
+                        c.stim_ramp_from, hold)
                     out.append(d)
                     self._burst[j] = since, full
                 out = np.array(out)
