@@ -137,9 +137,10 @@ def test_scores_of_stimulation_equal_to_and_opposite_the_bursts():
 
 
 def test_on_threshold_is_a_fraction_of_the_group_peak():
-    y = np.linspace(0.0, 1.0, 100)[:, None]
+    y = np.linspace(0.0, 0.5, 100)[:, None]  # a peak of 0.5: the fraction is of it, not of 1
     on = emg.on_masks(y, 0.2)
-    assert np.count_nonzero(on) == np.count_nonzero(y[:, 0] >= 0.2)
+    assert np.count_nonzero(on) == np.count_nonzero(y[:, 0] >= 0.1)
+    np.testing.assert_array_equal(emg.on_masks(3.0 * y, 0.2), on)  # a group's own scale
     assert not emg.on_masks(np.zeros((100, 1))).any()
 
 

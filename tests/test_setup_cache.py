@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+import pytest
 
 from fes_mujoco.gait.template import load_template
 from fes_mujoco.patient.population import sample_patients
@@ -29,6 +32,10 @@ def test_peak_reference_torques_cached_per_body_equal_afresh(monkeypatch):
     assert len(scenarios._SETUP) == 2
     contact = make_plant("contact", a, template)  # its own reference (the calibrated foot)
     assert scenarios.peak_reference_torques(contact) == _fresh_peak(contact)
+    # a body that differs only in a segment's mass (the orthosis) has its own entry
+    heavier = dataclasses.replace(a, orthosis_mass_kg=a.orthosis_mass_kg + 1.0)
+    braced = make_plant("replayed_grf", heavier, template)
+    assert scenarios.peak_reference_torques(braced) == _fresh_peak(braced) != first
 
 
 def test_a_leg_whose_load_comes_from_the_body_has_its_own_entry(monkeypatch):
@@ -182,7 +189,7 @@ def test_warm_up_compiles_once_per_plant_class_and_kernels(monkeypatch):
     from fes_mujoco.sim.compiled import functions
 
     if not functions().compiled:
-        return  # nothing to compile (FES_MUJOCO_JIT=0)
+        pytest.skip("nothing to compile (FES_MUJOCO_JIT=0 or no numba)")
     monkeypatch.setattr(closed_loop, "_WARM", set())
     spec = RunSpec(strides=1, convergence=False)
     cold = execute(spec).result
@@ -237,10 +244,20 @@ def test_input_digests_read_once_while_the_file_stays_the_same(tmp_path, monkeyp
     from fes_mujoco.files import sha256_file
 
     monkeypatch.setattr(results, "_DIGESTS", {})
+    reads = []
+
+    def counted(path):
+        reads.append(path)
+        return sha256_file(path)
+
+    monkeypatch.setattr(results, "sha256_file", counted)
     f = tmp_path / "subject.toml"
     f.write_text("mass_kg = 70\n")
     first = results.input_files(f)["subject"][0]["sha256"]
+    assert f in reads
+    once = len(reads)  # the subject and the files every provenance names, each read once
     assert first == sha256_file(f) and results.input_files(f)["subject"][0]["sha256"] == first
+    assert len(reads) == once  # the second call read none of them again
     f.write_text("mass_kg = 71.5\n")  # another size: read again
     assert results.input_files(f)["subject"][0]["sha256"] == sha256_file(f) != first
 
