@@ -108,3 +108,16 @@ def test_reach_is_the_share_validate_prints(name):
     m = reach.reach_metrics(plant, sc)
     assert m["reach_out_pct_knee"] == pytest.approx(100 * knee, abs=0.5)
     assert m["reach_out_pct_hip"] == pytest.approx(100 * hip, abs=0.5)
+
+
+def test_the_push_counts_in_the_reach():
+    """At a strength where the reference alone is within reach (0.5, fixed: 0 %), SPEC 8's
+    push at the hip takes part of its window out of reach (1.8 % of the run here), as
+    validate's capacity notes say; a push left out gives 0."""
+    plant = _plant(0.5)
+    assert _reach(plant, "fixed")["reach_out_pct_hip"] == 0.0
+    sc = scenarios.make_scenario("disturbance", plant, 0)[0]
+    _, (_, hip) = scenarios.demand_along_run(plant, sc)
+    m = reach.reach_metrics(plant, sc)
+    assert m["reach_out_pct_hip"] > 1.0
+    assert m["reach_out_pct_hip"] == pytest.approx(100 * hip, abs=0.5)
