@@ -622,3 +622,24 @@ def test_the_convergence_companion_starts_every_leg_off_and_at_rest():
     for leg in trace.legs:
         np.testing.assert_allclose(leg.q[0] - leg.q_ref[0], CONVERGENCE_OFFSET_RAD, atol=2e-3)
         assert np.abs(leg.qd[0]).max() < 0.05  # rad/s after the first control step from rest
+
+
+def _ankle_error_deg(mode: str) -> list[float]:
+    """Each leg's mean |ankle - recorded ankle| over a 1-stride pid run, deg."""
+    run = execute(RunSpec(controller="pid", plant="biped", strides=1, convergence=False,
+                          ankle=BipedPlant.ankle_config(mode)))
+    out = []
+    for leg, ref in zip(run.trace.legs, run.plant.refs, strict=True):
+        k = np.arange(len(leg.t)) * run.plant.n_substeps
+        ref.ensure(int(k[-1]))
+        recorded = np.array([ref.values(int(i), ("ankle",))[0] for i in k])
+        out.append(float(np.degrees(np.mean(np.abs(leg.ankle - recorded)))))
+    return out
+
+
+def test_the_driven_ankle_follows_the_recorded_ankle():
+    """The driven ankle (the recorded moment and the recording's quasi-stiffness about the
+    recorded angle) keeps each foot near the recorded ankle angle (about 1 deg on average);
+    the AFO, which knows no recording, does not (about 2.5-2.8 deg)."""
+    driven, afo = _ankle_error_deg("driven"), _ankle_error_deg("afo")
+    assert max(driven) < 1.5 and min(afo) > 2.0, (driven, afo)
