@@ -45,7 +45,7 @@ from fes_mujoco.patient.model import ANKLE_MODES
 from fes_mujoco.patient.subject import default_subject, load_subject
 from fes_mujoco.sim.controller_registry import controller_names
 from fes_mujoco.sim.plants import PLANTS, PlantConfig, make_plant, plant_names
-from fes_mujoco.sim.scenarios import NOISE_LEVELS, SCENARIO_SPECS, SCENARIOS, STRIDES
+from fes_mujoco.sim.scenarios import NOISE_LEVELS, SCENARIO_SPECS, SCENARIOS, STRIDES, leg_seed
 
 SUMMARY_SECONDS = 1.0  # s of simulation per plant in the summary
 CONTROLLER_HELP = (f"one of {', '.join(controller_names())}, a name registered in the "
@@ -103,17 +103,13 @@ def summary(args) -> int:
     for name in PLANTS:
         plant = make_plant(name, subject, template, config)
         views = plant.leg_views()
-        # each leg its own sequence: the first leg's is --seed's, as on one leg
-        u = [pseudo_random_stimulation(args.seed if leg == 0 else (args.seed, leg), n)
-             for leg in range(plant.legs)]
+        # each leg its own sequence (the scenarios' leg_seed: the first leg's is --seed's)
+        u = [pseudo_random_stimulation(leg_seed(args.seed, leg), n) for leg in range(plant.legs)]
         peak, knee, diverged = 0.0, [], ""
         start = time.perf_counter()
         for i in range(n):
             try:
-                if plant.legs == 1:
-                    plant.step(u[0][i, 0], u[0][i, 1])
-                else:
-                    plant.step_legs([row[i] for row in u])
+                plant.step_legs([row[i] for row in u])
             except (OverflowError, FloatingPointError) as exc:
                 diverged = f"diverged at t = {plant.time:.3f} s ({exc})"
                 break

@@ -106,13 +106,13 @@ def grf_comparison(trace: Trace, body_weight_n: float, stride_time: float,
     support feeds in (M (g + z_ref'') - F_z,recorded), N, so the rest of its force, the
     spring's push toward the recorded path, is reported (SPEC 4.4's caution); ``phase0``:
     the leg's phase at the trace's start, a share of the cycle (``gait_events``)."""
-    first = trace.t - trace.t[0] < stride_time - 1e-9
-    skip = bool(first.any() and (~first).sum() * (trace.t[1] - trace.t[0]) >= stride_time - 1e-9)
+    keep = after_first_stride(trace, stride_time)
+    skip = not keep.all()
     if skip:
-        trace = trace.sliced(~first)
-        cop_recorded = None if cop_recorded is None else np.asarray(cop_recorded)[~first]
+        trace = trace.sliced(keep)
+        cop_recorded = None if cop_recorded is None else np.asarray(cop_recorded)[keep]
         if support_feedforward is not None:
-            support_feedforward = np.asarray(support_feedforward)[~first]
+            support_feedforward = np.asarray(support_feedforward)[keep]
     g, rec, t = trace.grf, trace.grf_recorded, trace.t
     out: dict = {"grf_from_stride": 1 if skip else 0}
     threshold = CONTACT_THRESHOLD_BW * body_weight_n

@@ -188,12 +188,6 @@ def draw_strides(trace: Trace, stride_time: float, title: str, grid: int = 101) 
     return fig
 
 
-def emg_figure(trace: Trace, stride_time: float, toe_off_pct: float, title: str, stem,
-               metrics: dict | None = None, out=None) -> list[Path]:
-    """``draw_emg`` saved as ``stem``.png and .svg (``save``)."""
-    return save(draw_emg(trace, stride_time, toe_off_pct, title, metrics), stem, out)
-
-
 def _bars(ax, mask, y, height, colour, label) -> None:
     """Horizontal bars where ``mask`` (bins of 1 % of the cycle) is set."""
     bins = len(mask)
