@@ -207,3 +207,22 @@ def test_step_legs_holds_each_legs_own_stimulation():
     assert left[1] > 0.9 and left[0] < 0.05
     with pytest.raises(ValueError, match="2 legs"):
         plant.step_legs([(0.0, 0.0)])
+
+
+def test_stepping_the_biped_past_its_references_first_block():
+    """Stepped a control step at a time (``step_legs``, ``dm_task``), the biped samples every
+    leg's reference as it goes, as ``prepare`` samples them for a closed loop: past the first
+    block of samples (2 s) its state equals a prepared twin's (the left's reference, not
+    extended, was read past its end)."""
+    from fes_mujoco.sim.plants import make_plant
+
+    stepped, prepared = make_plant("biped"), make_plant("biped")
+    n = 2300  # control steps: past the first 2 s
+    prepared.prepare(n)
+    for _ in range(n):
+        for plant in (stepped, prepared):
+            plant.step_legs([(0.0, 0.0), (0.0, 0.0)])
+    for leg in range(2):
+        a, b = stepped.leg_view(leg), prepared.leg_view(leg)
+        assert (a.knee_angle(), a.hip_angle()) == (b.knee_angle(), b.hip_angle())
+    assert stepped.hip_world() == prepared.hip_world()

@@ -291,8 +291,10 @@ class Plant:
 
     def advance(self, n: int) -> None:
         """n physics steps with the stimulation, external torque and muscle row held (what a
-        closed-loop step does, one control step at a time: ``loop_arrays``)."""
-        self.ref.ensure(self.k + n)
+        closed-loop step does, one control step at a time: ``loop_arrays``); every leg's
+        reference is sampled that far, as ``prepare`` samples them."""
+        for ref in self.refs:
+            ref.ensure(self.k + n)
         a = self._live
         if a is None or a.ref.shape[2] != min(r.n for r in self.refs):
             a = self._live = self.loop_arrays(1, None)
