@@ -643,3 +643,18 @@ def test_the_driven_ankle_follows_the_recorded_ankle():
     the AFO, which knows no recording, does not (about 2.5-2.8 deg)."""
     driven, afo = _ankle_error_deg("driven"), _ankle_error_deg("afo")
     assert max(driven) < 1.5 and min(afo) > 2.0, (driven, afo)
+
+
+def test_no_optimal_control_pattern_is_built_on_the_biped():
+    """Below the runner's refusal, building an optimal-control row on a leg of the biped
+    (the registry's factory, as a script would) stops before the recorded GRF and COP are
+    read: they would enter its loop as the pattern solved on them."""
+    from fes_mujoco.errors import InputError
+    from fes_mujoco.sim.optimal_setup import ocp_inputs
+    from fes_mujoco.sim.plants import LegView
+
+    view = LegView(BipedPlant(), 0)
+    with pytest.raises(InputError, match="recorded GRF and COP"):
+        ocp_inputs(view, 1.0)
+    with pytest.raises(InputError, match="recorded GRF and COP"):
+        controller_spec("optimal_lambda0").build(view, 1.0)

@@ -53,7 +53,12 @@ def leg_model(plant: Plant) -> LegModel:
 
 
 def ocp_inputs(plant: Plant, duration: float, dt: float = OCP_DT) -> OcpInputs:
-    """Reference, hip acceleration and replayed GRF on the OCP grid, from the plant's table."""
+    """Reference, hip acceleration and replayed GRF on the OCP grid, from the plant's table.
+    InputError on a plant whose loads come from the body (SPEC 4.5: no recorded force in its
+    loop), which every way of building an optimal-control row reaches."""
+    if plant.body_loads:
+        raise InputError(f"an optimal-control pattern is solved on the recorded GRF and COP "
+                         f"(SPEC 7), which plant {plant.name} takes no part of (SPEC 4.5)")
     n = int(round(duration / dt))
     per = int(round(dt / plant.dt))
     r = plant.ref
