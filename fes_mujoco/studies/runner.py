@@ -283,10 +283,8 @@ def companion_run(spec: RunSpec, subject: Subject, template: GaitTemplate,
     rest (``scenario``: the main run's, which it shares; else made again)."""
     plant, scenario, n, controller, _, _ = _setup(spec, subject, template, resolve=False,
                                                   scenario=scenario)
-    for r in plant.refs:
-        r.ensure(0)
-    q = [(r.knee[0] + CONVERGENCE_OFFSET_RAD, r.hip[0] + CONVERGENCE_OFFSET_RAD)
-         for r in plant.refs]
+    q = [tuple(v + CONVERGENCE_OFFSET_RAD for v in r.values(0, ("knee", "hip")))
+         for r in plant.refs]  # values: one index read, no field made a list
     if plant.legs == 1:
         plant.reset(q=q[0], qd=(0.0, 0.0))
     else:
