@@ -12,7 +12,14 @@ import pytest
 
 from fes_mujoco import files
 from fes_mujoco.errors import InputError, OutputError
-from fes_mujoco.studies.io import OutputFolder, PartStore, trusted_manifest, verify_folder
+from fes_mujoco.studies.io import (
+    JsonList,
+    OutputFolder,
+    PartStore,
+    json_bytes,
+    trusted_manifest,
+    verify_folder,
+)
 
 
 def _leftovers(folder):
@@ -228,3 +235,24 @@ def test_cli_refuses_an_output_that_is_not_a_regular_file_before_work(tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert cli.main(["run", "--json", str(tmp_path / "a"), "--rrd", str(tmp_path / "a")]) == 2
+
+
+def test_a_json_list_written_item_by_item_is_json_bytes_of_the_whole_list(tmp_path):
+    """results.json rewritten after each run from items encoded once: byte for byte what
+    json_bytes writes of the whole list, empty, nested, non-finite, with newlines and
+    non-ASCII in strings, and after an item changes in place (refresh)."""
+    items = [{"a": 1.5, "b": [1, float("nan"), {"c": "x\ny", "d": "µ°"}], "e": []},
+             {"t": {"wall_s": float("inf"), "loop": "compiled"}, "m": {}},
+             [0.1, [2, [3.0]], None, True]]
+    saved = JsonList()
+    assert saved.bytes() == json_bytes([])
+    for i, item in enumerate(items):
+        saved.append(item)
+        assert saved.bytes() == json_bytes(items[:i + 1])
+    items[0]["b"][2]["c"] = "changed\n"
+    assert saved.bytes() != json_bytes(items)  # encoded once: refresh says it changed
+    saved.refresh(0)
+    assert saved.bytes() == json_bytes(items)
+    with OutputFolder(tmp_path / "out", "test") as folder:
+        folder.write_json("results.json", saved)
+    assert json.loads((tmp_path / "out" / "results.json").read_text())[0]["b"][1] is None

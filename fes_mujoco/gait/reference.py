@@ -18,7 +18,10 @@ from fes_mujoco.gait.template import GaitTemplate
 from fes_mujoco.patient.subject import Subject
 
 BLOCK_S = 2.0  # s of reference evaluated at a time
-CACHED_BLOCKS = 16  # template blocks kept per process (about 0.6 MB each at 0.5 ms)
+# Template blocks kept per process (about 0.64 MB each at 0.5 ms): a validate's worker asks
+# for 33 on the shipped recording (the right leg's channels and the biped's left ones, up to
+# the longest scenario); 16 made it evaluate the Fourier series again for most runs.
+CACHED_BLOCKS = 64
 HIP_REFERENCES = ("thigh", "hip_flexion")  # template channel tracked as the hip angle
 GRF_CHANNELS = ("grf_x", "grf_z")  # the template channels of the recorded GRF (right foot)
 LEFT_GRF_CHANNELS = ("grf_x_left", "grf_z_left")  # the left foot's, in its own stride

@@ -29,6 +29,17 @@ FORMATS = ("png", "svg")
 MAX_POINTS = 6000  # samples drawn per line at most (a 25-stride run: every 5th step)
 
 
+def margins(fig: Figure, top: float, right: float = 0.2, left: float = 0.95,
+            bottom: float = 0.6, hspace: float = 0.15, wspace: float = 0.2) -> None:
+    """Fixed margins, inches (``top`` leaves room for the title), in place of tight_layout:
+    the same look on the run figures (tight_layout chose 0.6-0.85 in left, 0.15-0.3 right,
+    0.6 bottom, 0.65-0.85 top on them) without drawing each figure once more to measure its
+    text (about a fifth of a figure's cost, and validate draws 29)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        hspace=hspace, wspace=wspace)
+
+
 def save(fig: Figure, stem, out=None) -> list[Path]:
     """``stem``.png (DPI) and ``stem``.svg, each whole (a temporary file renamed into place, or
     a fallback file named in the ``OutputError`` raised). ``out``: an ``io.OutputFolder``
@@ -135,7 +146,7 @@ def draw_run(trace: Trace, title: str, body_weight_n: float, windows=()) -> Figu
         a.legend(loc="upper right", fontsize=7, ncol=2)
     drawn = "" if every == 1 else f" (1 control step in {every} drawn)"
     fig.suptitle(title + drawn)
-    fig.tight_layout(rect=(0, 0, 1, 0.99))
+    margins(fig, top=0.7)
     return fig
 
 
@@ -184,7 +195,7 @@ def draw_strides(trace: Trace, stride_time: float, title: str, grid: int = 101) 
         for row in range(4):
             ax[row, j].legend(fontsize=7)
     fig.suptitle(f"{title} ({len(folded(trace.t))} strides; mean ± SD)")
-    fig.tight_layout(rect=(0, 0, 1, 0.98))
+    margins(fig, top=0.75, hspace=0.11, wspace=0.17)
     return fig
 
 
@@ -231,7 +242,7 @@ def draw_emg(trace: Trace, stride_time: float, toe_off_pct: float, title: str,
     ax[-1].set_xlabel("gait cycle (%)")
     ax[-1].set_xlim(0, 100)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0, 1, 0.98))
+    margins(fig, top=0.9, right=0.3, hspace=0.25)
     return fig
 
 

@@ -260,6 +260,37 @@ def json_bytes(doc) -> bytes:
     return (json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n").encode("utf-8")
 
 
+class JsonList:
+    """A JSON list a command rewrites whole after every item (results.json: a failure loses
+    nothing), each item encoded once: ``bytes()`` equals ``json_bytes(items)`` byte for byte,
+    so writing it after n items costs the join, not n encodings (a validate's 300 results
+    re-encoded after each run cost the parent more CPU than a plant's loops). An item changed
+    after ``append`` is encoded again by ``refresh``."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self._texts: list[str] = []
+
+    @staticmethod
+    def _text(doc) -> str:
+        # an item of a list at depth 1: json.dumps's lines, each one space further in (JSON
+        # escapes every newline inside a string, so the only newlines are its own)
+        return json.dumps(json_safe(doc), indent=1, allow_nan=False).replace("\n", "\n ")
+
+    def append(self, doc) -> None:
+        self.items.append(doc)
+        self._texts.append(self._text(doc))
+
+    def refresh(self, index: int = -1) -> None:
+        """Encode item ``index`` again (it was changed in place)."""
+        self._texts[index] = self._text(self.items[index])
+
+    def bytes(self) -> bytes:
+        if not self._texts:
+            return b"[]\n"
+        return ("[\n " + ",\n ".join(self._texts) + "\n]\n").encode("utf-8")
+
+
 def write_json(path: Path, doc) -> None:
     """Write atomically (unique temp file, fsync, rename; see ``files``), or to a fallback file
     in the system's temporary folder, named in the ``OutputError`` raised."""
@@ -481,7 +512,9 @@ class OutputFolder:
         return self.write_bytes(name, text.encode("utf-8"), what)
 
     def write_json(self, name: str, doc, what: str | None = None) -> Path:
-        return self.write_bytes(name, json_bytes(doc), what or f"the content of {name}")
+        """``doc`` as ``json_bytes`` writes it (a ``JsonList``: its bytes, the same)."""
+        data = doc.bytes() if isinstance(doc, JsonList) else json_bytes(doc)
+        return self.write_bytes(name, data, what or f"the content of {name}")
 
 
 # ---- resumable work

@@ -42,7 +42,7 @@ from fes_mujoco.studies.figures import (
     envelope_figure,
     figure_bytes,
 )
-from fes_mujoco.studies.io import OutputFolder, Progress
+from fes_mujoco.studies.io import JsonList, OutputFolder, Progress
 from fes_mujoco.studies.recording import recording_id
 from fes_mujoco.studies.report import markdown
 from fes_mujoco.studies.runner import (
@@ -169,7 +169,8 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
               for _ in seeds]
     later += [strides["fixed"] * stride] * (len(noise_rows) * len(seeds))
     progress = Progress([s.strides * stride for s in specs] + later)
-    results, figs = [], []
+    saved, figs = JsonList(), []  # results.json, each result encoded once
+    results = saved.items
     with OutputFolder(out, command, need_bytes=need) as folder, \
             Engine(workers, scheduler) as engine:
         shared = (engine.share(subject), engine.share(template))
@@ -190,8 +191,8 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
         for spec, label, (run, data, (pictures, drawing_s)) in zip(specs, labels, runs,
                                                                   strict=True):
             key = recording_id(spec.scenario, spec.plant, spec.seed, spec.controller)
-            results.append(run.result)
-            folder.write_json("results.json", results, "the results so far")  # JSON first
+            saved.append(run.result)
+            folder.write_json("results.json", saved, "the results so far")  # JSON first
             if not run.result["completed"]:
                 print(f"fes-mujoco: {label} stopped at t = {run.result['stop']['t']:.4f} s: "
                       f"{run.result['stop']['signal']}", file=sys.stderr)
@@ -209,7 +210,8 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
                                         folder)
                 run.result["timeseries"] = str(path)
             if data is not None or timeseries:
-                folder.write_json("results.json", results, "the results so far")
+                saved.refresh()
+                folder.write_json("results.json", saved, "the results so far")
             start = time.perf_counter()
             for name, picture in pictures:  # drawn where the run ran
                 folder.write_bytes(name, picture, "the figure")
