@@ -658,3 +658,31 @@ def test_no_optimal_control_pattern_is_built_on_the_biped():
         ocp_inputs(view, 1.0)
     with pytest.raises(InputError, match="recorded GRF and COP"):
         controller_spec("optimal_lambda0").build(view, 1.0)
+
+
+def test_the_bipeds_law_keeps_its_closed_chain_rules_until_the_foot_is_nearly_unloaded():
+    """On the biped the loaded foot-load membership sits at 1/8 of the stance load and the
+    adaptation keeps afsmc's augmented error and eta_f (``nominal.loaded_centre``,
+    ``stance_adaptation``); the one-leg contact plant keeps its own. Without it the trailing
+    leg switched to its free-leg rules at 0.4 BW, still on the floor, and the first swing
+    reached 9.17 deg at the knee and 5.61 deg at the hip (fixed, seed 0): past the paper's
+    fixed row (4.85, 2.44)."""
+    from fes_mujoco.sim.controller_registry import controller_config
+    from fes_mujoco.sim.nominal import BODY_LOAD_CENTRE_FRACTION
+    from fes_mujoco.sim.plants import make_plant
+
+    run = execute(RunSpec(controller="afsmc", plant="biped", scenario="fixed", seed=0,
+                          convergence=False))
+    for view in run.plant.leg_views():
+        c = controller_config("afsmc", view)
+        assert c.load_centres[1] == pytest.approx(BODY_LOAD_CENTRE_FRACTION * stance_load(view))
+        assert 0.09 < c.load_centres[1] < 0.11  # BW
+        assert c.antiwindup == "augmented" and c.eta_f == 3e5
+    contact = make_plant("contact")
+    c = controller_config("afsmc", contact)
+    assert c.load_centres[1] == stance_load(contact) and c.antiwindup == "freeze"
+    assert c.eta_f == 1e5
+    m = run.result["metrics"]
+    assert not m["lost_leg"]
+    assert m["max_knee_deg"] < 3.0 and m["max_hip_deg"] < 2.0  # 2.49 and 1.57 now
+    assert m["mae_mean_deg"] < 0.4  # 0.31 now, 0.64 before

@@ -68,6 +68,12 @@ STANCE_ETA_F = 1e5  # 1/s²: F's adaptation rate with a foot on the floor (docs/
 # with a foot on the floor the adaptation holds while the command is not achievable: the
 # augmented error, replayed_grf's, lost contact/time_varying seed 0 (docs/decisions.md)
 STANCE_ANTIWINDUP = "freeze"
+# on a plant whose loads come from the body (the biped): the loaded membership's centre as a
+# fraction of the reference's mean stance load, so the memberships cross at 1/16 of it (0.05
+# BW on the shipped subject) instead of at half of it; the trailing foot is still on the floor
+# (a closed chain) while double support takes its load from 0.4 BW to 0 (docs/decisions.md,
+# "The biped's first swing")
+BODY_LOAD_CENTRE_FRACTION = 0.125
 FEEDFORWARD_EVERY = 5  # physics steps between samples of the nominal feed-forward over a stride
 # the PID's error dynamics on the nominal model (docs/decisions.md, "PID baseline")
 PID_OMEGA = 80.0  # rad/s, natural frequency
@@ -235,18 +241,39 @@ def stance_load(plant: Plant) -> float:
     return float(np.mean(loads)) / plant.subject.weight_n
 
 
+def loaded_centre(plant: Plant) -> float:
+    """Centre of the loaded foot-load membership, body weights: the reference's mean stance
+    load (``stance_load``); on a plant whose loads come from the body (``Plant.body_loads``,
+    the biped) BODY_LOAD_CENTRE_FRACTION of it, so that the law keeps its closed-chain rules
+    until the foot is nearly unloaded (the memberships, equally wide, cross at half the
+    centre)."""
+    centre = stance_load(plant)
+    return BODY_LOAD_CENTRE_FRACTION * centre if plant.body_loads else centre
+
+
+def stance_adaptation(plant: Plant) -> dict:
+    """The adaptation's departures with a foot on the floor (AfsmcConfig fields):
+    STANCE_ANTIWINDUP and STANCE_ETA_F on the one-leg plants; none on a plant whose loads come
+    from the body (the biped keeps ``AFSMC_TUNED``'s augmented error and eta_f: freezing held
+    F's estimate through its first swing's saturated hip, docs/decisions.md)."""
+    if plant.body_loads:
+        return {}
+    return dict(antiwindup=STANCE_ANTIWINDUP, eta_f=STANCE_ETA_F)
+
+
 def stance_aware(config: AfsmcConfig, plant: Plant) -> AfsmcConfig:
     """``config`` with the foot switch and the stance machinery for this plant (see the module
-    docstring): load memberships at 0 and the reference's mean stance load, the loaded rules'
-    closed-chain prior, eps0 and delta0 in SI from the free-leg prior, s projected."""
+    docstring): load memberships at 0 and ``loaded_centre``, the loaded rules' closed-chain
+    prior, eps0 and delta0 in SI from the free-leg prior, s projected, and
+    ``stance_adaptation``."""
     sv = np.linalg.svd(np.asarray(config.g_prior), compute_uv=False)
-    centre = stance_load(plant)
+    centre = loaded_centre(plant)
     loaded = stance_gain_prior(plant)
     return replace(config, load_centres=(0.0, centre), load_width=LOAD_WIDTH_FRACTION * centre,
                    load_scale=1.0 / plant.subject.weight_n,
                    g_prior_loaded=tuple(tuple(float(x) for x in row) for row in loaded),
                    eps0=float((EPS0_FRACTION * sv[0]) ** 2), delta0=float(sv[1]), project=True,
-                   allocation="box", antiwindup=STANCE_ANTIWINDUP, eta_f=STANCE_ETA_F)
+                   allocation="box", **stance_adaptation(plant))
 
 
 def reference_partition(plant: Plant, n: int = MEMBERSHIPS,
