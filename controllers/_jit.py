@@ -84,13 +84,18 @@ def _afsmc_step(theta, centres, iw, x, ref, p, prev, psi, out, load):  # pragma:
                         psi[r] = q * mload[j]
                         r += 1
     n = psi.shape[0]
-    y = np.zeros(6)
-    for row in range(6):
-        acc = 0.0
-        for i in range(n):
-            acc += theta[row, i] * psi[i]
-        y[row] = acc
-    f1, f2, g11, g12, g21, g22 = y[0], y[1], y[2], y[3], y[4], y[5]
+    # theta @ psi, the six sums side by side: each adds its terms in the same order as one
+    # row at a time (the same floats), but six independent chains of additions overlap where
+    # one after another each waited on its own (the step's cost was these chains)
+    f1 = f2 = g11 = g12 = g21 = g22 = 0.0
+    for i in range(n):
+        q = psi[i]
+        f1 += theta[0, i] * q
+        f2 += theta[1, i] * q
+        g11 += theta[2, i] * q
+        g12 += theta[3, i] * q
+        g21 += theta[4, i] * q
+        g22 += theta[5, i] * q
     a11 = eps0 + g11 * g11 + g12 * g12  # eps0 I + G G^T (eq 9)
     a12 = g11 * g21 + g12 * g22
     a22 = eps0 + g21 * g21 + g22 * g22
@@ -217,14 +222,18 @@ def controller_step(kind, par, state, table, theta, basis, scratch, out, interna
         internals[AFSMC_LOG.u_eq], internals[AFSMC_LOG.u_eq + 1] = (out[OUT.u_eq],
                                                                     out[OUT.u_eq + 1])
         internals[AFSMC_LOG.u_c], internals[AFSMC_LOG.u_c + 1] = out[OUT.u_c], out[OUT.u_c + 1]
-        nf = 0.0
-        for r in range(2):
-            for c in range(theta.shape[1]):
-                nf += theta[r, c] * theta[r, c]
-        ng = 0.0
-        for r in range(2, 6):
-            for c in range(theta.shape[1]):
-                ng += theta[r, c] * theta[r, c]
+        # |theta_f|² over rows 0-1 and |theta_g|² over rows 2-5, each summed in row order
+        # (the same floats as row by row), the two chains side by side
+        flat = theta.reshape(theta.size)
+        m2 = 2 * theta.shape[1]
+        nf = ng = 0.0
+        for j in range(m2):
+            a = flat[j]
+            nf += a * a
+            b = flat[m2 + 2 * j]
+            ng += b * b
+            b = flat[m2 + 2 * j + 1]
+            ng += b * b
         internals[AFSMC_LOG.theta_f_norm] = math.sqrt(nf)
         internals[AFSMC_LOG.theta_g_norm] = math.sqrt(ng)
     elif kind == PID:
