@@ -121,3 +121,24 @@ def test_the_push_counts_in_the_reach():
     m = reach.reach_metrics(plant, sc)
     assert m["reach_out_pct_hip"] > 1.0
     assert m["reach_out_pct_hip"] == pytest.approx(100 * hip, abs=0.5)
+
+
+def test_each_biped_leg_is_scored_in_its_own_stride_and_the_worse_leg_counts():
+    """A left leg with no knee extensor: its knee is out of reach, in its own stance (its
+    stride starts half a cycle after the right's: read in the right's phase the stance share
+    would be the smaller), the right leg is within reach, and the run's reach is the left's."""
+    plant = make_plant("biped",
+                       subject=dataclasses.replace(default_subject(), fes_strength=0.7))
+    sc = scenarios.plant_scenario("fixed", plant, 0)[0]
+    assert set(reach.reach_metrics(plant, sc).values()) == {0.0}
+    left = sc[1]
+    knee = dataclasses.replace(left.nominal.knee, extensor_c=(0.0, 0.0, 0.0))
+    weak = scenarios.LegScenarios((sc[0], dataclasses.replace(
+        left, nominal=dataclasses.replace(left.nominal, knee=knee))))
+    m = reach.reach_metrics(plant, weak)
+    assert m["reach_out_pct_knee_right"] == 0.0 and m["reach_out_pct_hip_left"] == 0.0
+    assert m["reach_out_pct_knee_left"] > targets.OUT_OF_REACH_PCT
+    assert m["reach_out_pct_knee_stance_left"] > 3 * m["reach_out_pct_knee_swing_left"]
+    for k in ("reach_out_pct_knee", "reach_out_pct_knee_stance", "reach_out_pct_knee_swing"):
+        assert m[k] == m[f"{k}_left"]
+    assert targets.out_of_reach(m)

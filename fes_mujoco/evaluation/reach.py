@@ -66,14 +66,30 @@ def reach_samples(plant, scenario) -> tuple[np.ndarray, np.ndarray]:
                                                               x, xd)
         need = tau[:, j] + passive - (push if j == 1 else 0.0)
         out[:, j] = (need > flexor) | (need < -extensor)
-    return (t % stride) / stride, out
+    phase = (t % stride) / stride
+    phase0 = getattr(plant, "phase0", 0.0)  # a leg of several: its own stride's phase at t = 0
+    if phase0:
+        phase = (phase + phase0) % 1.0
+    return phase, out
 
 
 def reach_metrics(plant, scenario) -> dict:
     """``reach_out_pct_<joint>``: the share of the run's reference, %, outside the patient's
     reach (``reach_samples``); ``reach_out_pct_<joint>_stance`` and ``_swing``: the same
     share of the reference's stance (before its toe off, ``template.toe_off_phase``) and of
-    its swing (nan where the run has no sample of that phase)."""
+    its swing (nan where the run has no sample of that phase). On a plant of several legs
+    (``LegScenarios``): each leg's own (its reference, its scenario, its stride phase) with
+    ``_<leg>`` appended, and without the suffix the worse leg's, since the patient is out of
+    reach where either leg is."""
+    if getattr(plant, "legs", 1) > 1:
+        per_leg = [reach_metrics(view, leg_scenario)
+                   for view, leg_scenario in zip(plant.leg_views(), scenario, strict=True)]
+        result = {f"{k}_{leg}": v for leg, m in zip(plant.leg_names, per_leg, strict=True)
+                  for k, v in m.items()}
+        for k in per_leg[0]:
+            values = [m[k] for m in per_leg if not np.isnan(m[k])]
+            result[k] = max(values) if values else float("nan")
+        return result
     phase, out = reach_samples(plant, scenario)
     stance = phase < plant.template.toe_off_phase
     result = {}

@@ -175,8 +175,10 @@ PER_LEG = (
     "recorded_contact_onsets_per_stride", "heel_strike_pct_error", "toe_off_pct_error",
     "penetration_max_mm", "slip_max_cm", "slip_median_cm", "ankle_peak_moment_nm",
     "ankle_peak_moment_nm_per_kg", "ankle_positive_work_j_per_stride",
-    "ankle_negative_work_j_per_stride")
-"""The metric columns a plant of several legs (the biped) also reports per leg."""
+    "ankle_negative_work_j_per_stride",
+    *(f"reach_out_pct_{j}{phase}" for j in JOINTS for phase in ("", "_stance", "_swing")))
+"""The metric columns a plant of several legs (the biped) also reports per leg (reach: the
+unsuffixed column is the worse leg's)."""
 AFO_COLUMNS = (
     _m("afo_stop_excursion_deg", "deg", "the AFO's worst excursion past a stop (biped)"),
     _m("afo_stop_moment_nm", "N·m", "the moment on the foot at that excursion, + = "
