@@ -207,15 +207,17 @@ def _smooth_split(ca, u):
 
 
 def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_guess,
-           signs=None):
-    """One NLP. exact False: smooth relaxation; exact True: four stimulations with relaxed
-    complementarity; ``signs`` (n, 2) of +-1: one signed command per joint whose sign is fixed
-    per interval, so the plants' split is linear and exact."""
+           signs=None, threads=1):
+    """One NLP, its intervals evaluated on ``threads`` threads. exact False: smooth
+    relaxation; exact True: four stimulations with relaxed complementarity; ``signs`` (n, 2)
+    of +-1: one signed command per joint whose sign is fixed per interval, so the plants' split
+    is linear and exact."""
     import casadi as ca
 
     n = len(inputs.hip_acc)
     params = np.concatenate([inputs.hip_acc, inputs.grf, inputs.point], axis=2).reshape(n, -1)
-    step = interval_map(model, inputs.dt, inputs.physics_dt, smooth=not exact).map(n, "serial")
+    interval = interval_map(model, inputs.dt, inputs.physics_dt, smooth=not exact)
+    step = interval.map(n, "thread", threads) if threads > 1 else interval.map(n, "serial")
     opti = ca.Opti()
     xs = opti.variable(8, n + 1)
     if signs is not None:
@@ -261,25 +263,33 @@ def _stage(model, inputs, lambda_oc, exact, tol, max_iter, verbose, x_guess, s_g
 
 
 def solve(model: LegModel, inputs: OcpInputs, lambda_oc: float, tol: float = 1e-8,
-          max_iter: int = 1500, verbose: bool = False) -> OcpSolution:
+          max_iter: int = 1500, verbose: bool = False, threads: int = 1) -> OcpSolution:
     """The stimulation minimising tracking error plus lambda_oc times activation.
 
     Three stages, each started from the last: a smooth relaxation (one signed command per joint
     through a smooth split, the activation switch blended) from the reference; the exact model
     with four stimulations under a relaxed complementarity; and the exact model with one
     command per joint whose sign per interval is the second stage's, so no relaxation is left
-    and the played command is the optimiser's own."""
+    and the played command is the optimiser's own.
+
+    ``threads``: the intervals' dynamics and derivatives evaluated on that many threads
+    (CasADi's thread map, no compiler needed). Each interval is computed by the same code
+    either way, so the iterates and the solution are the same to the bit
+    (tests/test_optimal.py)."""
     n = len(inputs.hip_acc)
     start = time.perf_counter()
     guess = np.zeros((n + 1, 8))
     guess[:, 0:2] = inputs.q_ref
     guess[:, 2:4] = np.gradient(inputs.q_ref, inputs.dt, axis=0)
     guess[:, 4:8] = 0.1
-    first = _stage(model, inputs, lambda_oc, False, tol, max_iter, verbose, guess, None)
-    second = _stage(model, inputs, lambda_oc, True, tol, max_iter, verbose, first[0], first[1])
+    first = _stage(model, inputs, lambda_oc, False, tol, max_iter, verbose, guess, None,
+                   threads=threads)
+    second = _stage(model, inputs, lambda_oc, True, tol, max_iter, verbose, first[0], first[1],
+                    threads=threads)
     signs = np.where(second[1][:, [0, 2]] >= second[1][:, [1, 3]], 1.0, -1.0)
     x_opt, s_opt, tracking, effort, status, it, nx, ng, step, params = _stage(
-        model, inputs, lambda_oc, True, tol, max_iter, verbose, second[0], second[1], signs)
+        model, inputs, lambda_oc, True, tol, max_iter, verbose, second[0], second[1], signs,
+        threads)
     iterations = first[5] + second[5]
     u_opt = np.column_stack([s_opt[:, 0] - s_opt[:, 1], s_opt[:, 2] - s_opt[:, 3]])
     check = np.asarray(step(x_opt[:-1].T, _split(u_opt).T, params.T)).T

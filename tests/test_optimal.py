@@ -58,6 +58,17 @@ def test_solution_satisfies_dynamics_and_tracks(solutions):
 
 
 @pytest.mark.slow
+def test_threaded_intervals_give_the_same_solution_to_the_bit(plant, solutions):
+    # the solution is path dependent (a looser first stage ends 0.5 away in u on the paper's
+    # horizon), so only a solve whose iterates are the same floats may stand in for it
+    inputs, serial, _ = solutions
+    threaded = solve(leg_model(plant), inputs, 0.0, threads=2)
+    np.testing.assert_array_equal(threaded.u, serial.u)
+    np.testing.assert_array_equal(threaded.x, serial.x)
+    assert threaded.iterations == serial.iterations
+
+
+@pytest.mark.slow
 def test_larger_lambda_trades_tracking_for_activation(solutions):
     _, lam0, lam1 = solutions
     assert lam1.status == "solved"
