@@ -188,10 +188,14 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"fes-mujoco {__version__}"
 
 
+threads_of = []  # the threads each fake solve was given
+
+
 def _fake_solve(calls):
     """A stand-in for IPOPT: a deterministic small command of the problem's length."""
-    def solve(model, inputs, lambda_oc):
+    def solve(model, inputs, lambda_oc, threads=1):
         calls.append(lambda_oc)
+        threads_of.append(threads)
         n = len(inputs.q_ref) - 1
         u = 0.1 * np.sin(np.arange(2 * n, dtype=float)).reshape(n, 2) * (1 + lambda_oc)
         return OcpSolution(u, np.zeros((n + 1, 8)), 1.0, 2.0, 0.0, 12.5, 3, "fake", 10, 5)
@@ -204,7 +208,7 @@ def test_validate_solves_what_the_cache_lacks_once_each_before_the_runs(tmp_path
     second time none; and a run that reads a solution solved in that phase gives the result of
     a run that solves it itself (but for the timing and the cache flag)."""
     from fes_mujoco.sim import optimal_setup as ocp
-    from fes_mujoco.studies.engine import Engine
+    from fes_mujoco.studies.engine import Engine, default_workers
     from fes_mujoco.studies.runner import RunSpec, execute
 
     calls = []
@@ -226,7 +230,9 @@ def test_validate_solves_what_the_cache_lacks_once_each_before_the_runs(tmp_path
     assert lines[0] == ("fes-mujoco: [optimal-control solves] start, 2 solves; 0 of 2 "
                         "solutions cached")
     assert lines[3].startswith("fes-mujoco: [optimal-control solves] done, 2/2 solves in ")
-    assert lines[3].endswith("IPOPT 25.0 s summed")
+    threads = max(1, default_workers() // 2)  # this machine's cores shared by the 2 solves
+    assert lines[3].endswith(f"IPOPT 25.0 s summed, {threads} thread(s) a solve")
+    assert threads_of[-2:] == [threads, threads]
     assert lines[4] == ("fes-mujoco: [optimal-control solves] start, 0 solves; 2 of 2 "
                         "solutions cached")
     after = execute(specs[2], inputs={}).result  # time_varying, from the cache
@@ -240,3 +246,12 @@ def test_validate_solves_what_the_cache_lacks_once_each_before_the_runs(tmp_path
     for r in (after, itself):
         r["config"]["controller"]["open_loop"].pop("file")
     assert after == itself
+
+
+def test_the_solves_share_the_workers_that_would_wait_for_them():
+    assert validate_module.solve_threads(8, 2) == 4
+    assert validate_module.solve_threads(2, 1) == 2
+    assert validate_module.solve_threads(2, 2) == 1
+    assert validate_module.solve_threads(3, 2) == 1
+    assert validate_module.solve_threads(1, 5) == 1
+    assert validate_module.solve_threads(4, 0) == 4

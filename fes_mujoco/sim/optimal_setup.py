@@ -193,9 +193,11 @@ def check_cache_writable() -> Path:
 
 
 def solve_cached(plant: Plant, duration: float, lambda_oc: float, resolve: bool = False,
-                 ) -> tuple[OcpSolution, bool, Path]:
+                 threads: int = 1) -> tuple[OcpSolution, bool, Path]:
     """(solution, whether it came from the cache, its file). The cache is checked writable
-    before a solve, and the solution is written whole (``files.atomic_open``)."""
+    before a solve, and the solution is written whole (``files.atomic_open``). ``threads``:
+    the solve's intervals on that many threads (``optimal.solve``: the same solution to the
+    bit)."""
     model, inputs = leg_model(plant), ocp_inputs(plant, duration)
     key = _key(model, inputs, lambda_oc)
     path = cache_dir() / "optimal" / f"{key}.npz"
@@ -205,7 +207,7 @@ def solve_cached(plant: Plant, duration: float, lambda_oc: float, resolve: bool 
         if sol is not None:
             return sol, True, path
     check_cache_writable()
-    sol = solve(model, inputs, lambda_oc)
+    sol = solve(model, inputs, lambda_oc, threads=threads)
     try:
         _write_entry(path, key, sol)
     except OSError as exc:

@@ -33,7 +33,7 @@ from fes_mujoco.sim.scenarios import (
     scenario_spec,
     window_demands,
 )
-from fes_mujoco.studies.engine import Engine
+from fes_mujoco.studies.engine import Engine, default_workers
 from fes_mujoco.studies.figures import (
     disturbance_windows,
     draw_emg,
@@ -280,9 +280,17 @@ def _solve_entry(item, subject, template):
     """One optimal-control solution into the cache (a task for the engine): its seconds."""
     from fes_mujoco.sim import optimal_setup
 
-    plant_name, config, duration, lambda_oc = item
+    plant_name, config, duration, lambda_oc, threads = item
     plant = make_plant(plant_name, subject or default_subject(), template, config)
-    return optimal_setup.solve_cached(plant, duration, lambda_oc)[0].solve_s
+    return optimal_setup.solve_cached(plant, duration, lambda_oc, threads=threads)[0].solve_s
+
+
+def solve_threads(workers: int, solves: int) -> int:
+    """Threads per optimal-control solve: the engine's workers shared among the solves (the
+    runs wait for them, so a worker that has no solve of its own would idle); 1 when there are
+    as many solves as workers or more. Same solution to the bit (``optimal.solve``); measured
+    on 2 cores, one solve on 2 threads 157 -> 90 s."""
+    return max(1, workers // max(1, solves))
 
 
 def solve_missing(specs: list[RunSpec], subject, template, engine: Engine, progress,
@@ -319,11 +327,14 @@ def solve_missing(specs: list[RunSpec], subject, template, engine: Engine, progr
     progress.phase("optimal-control solves", items=len(todo), unit="solves",
                    about=f"{len(seen) - len(todo)} of {len(seen)} solutions cached")
     solve_s = 0.0
+    threads = solve_threads(default_workers() if engine.local else engine.n_workers, len(todo))
+    todo = [(*item, threads) for item in todo]
     for _, seconds in engine.unordered(_solve_entry, todo, engine.share(subject),
                                        engine.share(template)):
         solve_s += seconds
         progress.advance()
-    progress.end_phase(f"IPOPT {_secs(solve_s)} summed" if todo else "")
+    progress.end_phase(f"IPOPT {_secs(solve_s)} summed, {threads} thread(s) a solve"
+                       if todo else "")
 
 
 
