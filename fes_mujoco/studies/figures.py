@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -27,6 +28,17 @@ MUSCLE_COLOURS = dict(zip(MUSCLES, ("tab:blue", "tab:orange", "tab:green", "tab:
 DPI = 150  # PNG resolution
 FORMATS = ("png", "svg")
 MAX_POINTS = 6000  # samples drawn per line at most (a 25-stride run: every 5th step)
+PNG_COMPRESSION = 1  # zlib level: 0.1 s less a run figure than the default 6, files +12 %
+SVG_RC = {"svg.fonttype": "none"}  # text as SVG text (editable, smaller), not glyph paths
+
+
+def _savefig(fig: Figure, target, fmt: str) -> None:
+    """The one way a figure is written (``save`` and ``figure_bytes`` alike)."""
+    if fmt == "png":
+        fig.savefig(target, dpi=DPI, format=fmt, pil_kwargs={"compress_level": PNG_COMPRESSION})
+    else:
+        with matplotlib.rc_context(SVG_RC):
+            fig.savefig(target, dpi=DPI, format=fmt)
 
 
 def margins(fig: Figure, top: float, right: float = 0.2, left: float = 0.95,
@@ -48,7 +60,7 @@ def save(fig: Figure, stem, out=None) -> list[Path]:
     paths = []
     for fmt in FORMATS:
         def write(tmp, fmt=fmt):
-            fig.savefig(tmp, dpi=DPI, format=fmt)
+            _savefig(fig, tmp, fmt)
 
         name = f"{stem}.{fmt}"
         if hasattr(out, "write_with"):
@@ -66,7 +78,7 @@ def figure_bytes(fig: Figure, stem: str) -> list[tuple[str, bytes]]:
     out = []
     for fmt in FORMATS:
         buf = io.BytesIO()
-        fig.savefig(buf, dpi=DPI, format=fmt)
+        _savefig(fig, buf, fmt)
         out.append((f"{stem}.{fmt}", buf.getvalue()))
     return out
 
