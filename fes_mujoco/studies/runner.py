@@ -201,15 +201,19 @@ def check_cache_for(specs, subject: Subject | None = None, template: GaitTemplat
     bad entry is reported and removed here). OutputError naming the cache folder if not."""
     from fes_mujoco.sim import optimal_setup
 
-    seen = set()
+    seen, asked = set(), set()
     for spec in specs:
         lambda_oc = CONTROLLERS[spec.controller].lambda_oc
         if lambda_oc is None:
             continue
         subject = subject or default_subject()
         template = template or load_template()
-        plant = spec.make_plant(subject, template)
         duration = control_steps(spec, template) * spec.control_dt
+        item = (spec.plant, spec.plant_config(), spec.plant_options(), duration, lambda_oc)
+        if item in asked:  # the seeds and scenarios of one horizon: one entry, one plant
+            continue
+        asked.add(item)
+        plant = spec.make_plant(subject, template)
         path, key, n = optimal_setup.entry_path(plant, duration, lambda_oc)
         if path in seen:
             continue
