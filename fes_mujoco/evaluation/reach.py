@@ -58,10 +58,9 @@ def reach_samples(plant, scenario) -> tuple[np.ndarray, np.ndarray]:
     top = int(idx.max()) + 1
     r.ensure(top)
     out = np.zeros((len(t), 2), dtype=bool)
-    table = r.matrix()  # the fields' floats (their lists' own)
     for j, joint in enumerate(JOINTS):
-        x = table[r.FIELDS.index(joint), :top][k]
-        xd = table[r.FIELDS.index(joint + "_d"), :top][k]
+        x = r.field(joint)[:top][k]
+        xd = r.field(joint + "_d")[:top][k]
         flexor, extensor, passive = full_activation_capacity(*row_joint_blocks(rows, j, step),
                                                               x, xd)
         need = tau[:, j] + passive - (push if j == 1 else 0.0)

@@ -86,10 +86,8 @@ def stride_kinematics(template: GaitTemplate, subject: Subject, hip_reference: s
     r = ReferenceTable(template, subject, dt, hip_reference)
     n = r.stride_steps
     r.ensure(n)
-    table = r.matrix()
-
     def col(name):  # the field's floats (its list's), a copy
-        return np.array(table[r.FIELDS.index(name), :n])
+        return np.array(r.field(name)[:n])
 
     hip_x, hip_z, a, knee = col("hip_x"), col("hip_z"), col("hip"), col("knee")
     b = a - knee  # shank angle from the downward vertical, + = ankle ahead of the knee

@@ -136,6 +136,11 @@ class ReferenceTable:
             self._blocks = [self._matrix]
         return self._matrix
 
+    def field(self, name: str) -> np.ndarray:
+        """One field at every index so far, the row of ``matrix`` (a view: the same floats as
+        the field's list; index it for the steps wanted)."""
+        return self.matrix()[FIELDS.index(name)]
+
     def values(self, k: int, names) -> tuple[float, ...]:
         """The fields ``names`` at index k, plain floats: from their lists where something
         read them already, else from the matrix (the same floats), so that reading one index

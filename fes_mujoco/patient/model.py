@@ -45,9 +45,8 @@ def models_dir() -> Path:
     (``fes_mujoco/models/leg``, put there by setup.py), else the repository's ``models/leg``
     (a clone or an editable install)."""
     env = os.environ.get("FES_MUJOCO_MODELS")
-    package = _PACKAGE
-    candidates = [Path(env)] if env else [package / "models" / "leg",
-                                          package.parent / "models" / "leg"]
+    candidates = [Path(env)] if env else [_PACKAGE / "models" / "leg",
+                                          _PACKAGE.parent / "models" / "leg"]
     for path in candidates:
         if (path / SCENE_FILE).is_file():
             return path

@@ -849,14 +849,9 @@ class ContactPlant(MujocoPlant):
                              expected="an ankle channel (ankle_angle_deg or ankle_angle_r), "
                              "or another ankle (servo, afo, locked)")
         r.ensure(n)
-        table = r.matrix()  # the fields' floats (their lists'), no list made
-
-        def row(name):
-            return table[r.FIELDS.index(name), :n]
-
-        fz = row("grf_z")
+        fz = r.field("grf_z")[:n]  # the fields' floats (their lists'), no list made
         stance = self.template.stance(np.arange(n) * self.dt) & (fz >= STANCE_THRESHOLD_N)
-        return quasi_stiffness(row("ankle"), row("ankle_moment"), stance)
+        return quasi_stiffness(r.field("ankle")[:n], r.field("ankle_moment")[:n], stance)
 
     def _set_root(self) -> None:
         d = self.data

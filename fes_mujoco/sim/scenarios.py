@@ -137,17 +137,16 @@ def body_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.ndarray]
     r, g, tpl = plant.ref, geometry or plant.geometry, plant.template
     ks = np.asarray(ks, dtype=np.int64)
     r.ensure(int(ks.max()) if len(ks) else 0)
-    table = r.matrix()
     t = r.t0 + ks * r.dt
     beta = getattr(plant, "body_weight_support", 0.0)
     fz = body_share(tpl, t) * (1.0 - beta) * plant.subject.mass_kg * GRAVITY
-    qk, qh = table[r.FIELDS.index("knee"), ks], table[r.FIELDS.index("hip"), ks]
+    qk, qh = r.field("knee")[ks], r.field("hip")[ks]
     ankle_x = g.thigh_length * np.sin(qh) + g.shank_length * np.sin(qh - qk)
     p = np.mod(t, tpl.stride_time) / tpl.stride_time
     roll = p / tpl.toe_off_phase
     roll = np.where(1.0 < roll, 1.0, roll)
     x = ankle_x - g.heel + (g.heel + g.toe) * roll
-    h = table[r.FIELDS.index("hip_z"), ks]
+    h = r.field("hip_z")[ks]
     with np.errstate(divide="ignore", invalid="ignore"):
         fx = np.where(h > 0, -fz * x / h, 0.0)
     return np.stack([fx, fz], axis=1), np.stack([x, -h], axis=1)
@@ -161,10 +160,9 @@ def reference_loads(plant: Plant, ks, geometry=None) -> tuple[np.ndarray, np.nda
     r = plant.ref
     ks = np.asarray(ks, dtype=np.intp)
     r.ensure(int(ks.max()) if len(ks) else 0)
-    table = r.matrix()
 
     def row(name):
-        return table[r.FIELDS.index(name), ks]
+        return r.field(name)[ks]
 
     return (np.stack([row("grf_x"), row("grf_z")], axis=1),
             np.stack([row("cop_rel"), -row("hip_z")], axis=1))
@@ -206,10 +204,9 @@ def inverse_dynamics_at(plant: Plant, ks, geometry=None) -> np.ndarray:
     if not len(ks):
         return np.zeros((0, 2))
     r.ensure(int(ks.max()))
-    table = r.matrix()
 
     def rows(*names):
-        return np.stack([table[r.FIELDS.index(name), ks] for name in names], axis=1)
+        return np.stack([r.field(name)[ks] for name in names], axis=1)
 
     force, point = reference_loads(plant, ks, geometry)
     return dynamics.inverse_dynamics_many(
@@ -276,9 +273,8 @@ def _reference_digest(plant: Plant, steps: list[range], *extra) -> str:
         load = (getattr(plant, "body_weight_support", 0.0), plant.subject.mass_kg, r.t0, r.dt,
                 tpl.stride_time, tpl.toe_off_phase)
     h = hashlib.sha256(repr((plant.geometry, GRAVITY, steps, load, extra)).encode())
-    table = r.matrix()  # the same floats as the fields' lists, as one array
     for name in _DYNAMICS_FIELDS:
-        row = table[r.FIELDS.index(name)]
+        row = r.field(name)  # the same floats as the field's list
         for ks in steps:
             h.update(np.ascontiguousarray(row[ks.start:ks.stop:ks.step], dtype="<f8").tobytes())
     return h.hexdigest()
@@ -305,11 +301,10 @@ def required_activation(plant: Plant, geometry=None, params: MuscleParameters | 
     if not len(idx):
         return out
     r.ensure(int(idx.max()))
-    table = r.matrix()
     # every sample at once: _capacity's and passive_resistance's operations element by element
     # (numpy's exp is libm's, as math.exp), the same floats as sample by sample
     for j, (jm, name) in enumerate(((p.knee, "knee"), (p.hip, "hip"))):
-        x, xd = table[r.FIELDS.index(name), idx], table[r.FIELDS.index(name + "_d"), idx]
+        x, xd = r.field(name)[idx], r.field(name + "_d")[idx]
         d1, d2, d3, d4, d5, d6 = jm.d
         active = tau[:, j] + (d1 * (x - jm.x0) + d2 * xd + d3 * np.exp(d4 * x)
                               - d5 * np.exp(d6 * x))

@@ -245,26 +245,30 @@ def validate(plants: list[str], out: Path, quick: bool = False, seeds: int | Non
         failed = [c for c in found if not c.passed]
         progress.close()
         if timings is not None:
-            t = [r["timing"] for r in results]
-            timings.update(phases_s=dict(progress.phase_s), runs_summed_s={
-                "setup": sum(x["setup_s"] for x in t), "loops": sum(x["wall_s"] for x in t),
-                "companions": sum(x["convergence_run_s"] for x in t),
-                "recordings": sum(x.get("logging_s", 0.0) for x in t), "figures": figures_s})
+            timings.update(phases_s=dict(progress.phase_s),
+                           runs_summed_s=runs_summed(results, figures_s))
         folder.exit_code = 1 if failed else 0
     return folder.exit_code, results
 
 
+def runs_summed(results: list[dict], figures_s: float = 0.0) -> dict[str, float]:
+    """The runs' seconds summed over them (over every worker: on a cluster the sum exceeds
+    the phase's wall time): setup, loops, convergence companions, recordings, figures."""
+    t = [r["timing"] for r in results]
+    return {"setup": sum(x["setup_s"] for x in t), "loops": sum(x["wall_s"] for x in t),
+            "companions": sum(x["convergence_run_s"] for x in t),
+            "recordings": sum(x.get("logging_s", 0.0) for x in t), "figures": figures_s}
+
+
 def runs_note(results: list[dict], figures_s: float = 0.0, writing_s: float = 0.0,
               sizes: tuple[int, ...] = ()) -> str:
-    """Where the runs phase's time went, summed over the runs (over every worker: on a
-    cluster the sum exceeds the phase's wall time): setup, loops, convergence companions,
-    recordings (encoding and writing; ``sizes``, bytes of each) and figures."""
-    t = [r["timing"] for r in results]
-    parts = [f"setup {_secs(sum(x['setup_s'] for x in t))}",
-             f"loops {_secs(sum(x['wall_s'] for x in t))}",
-             f"convergence companions {_secs(sum(x['convergence_run_s'] for x in t))}"]
+    """Where the runs phase's time went (``runs_summed``): setup, loops, convergence
+    companions, recordings (encoding and writing; ``sizes``, bytes of each) and figures."""
+    s = runs_summed(results, figures_s)
+    parts = [f"setup {_secs(s['setup'])}", f"loops {_secs(s['loops'])}",
+             f"convergence companions {_secs(s['companions'])}"]
     if sizes:
-        parts.append(f"recordings {_secs(sum(x.get('logging_s', 0.0) for x in t))} "
+        parts.append(f"recordings {_secs(s['recordings'])} "
                      f"({len(sizes)} files, {sum(sizes) / 1e6:.1f} MB; writing "
                      f"{_secs(writing_s)})")
     if figures_s:
